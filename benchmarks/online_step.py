@@ -1,18 +1,33 @@
-"""Seconds, memory and FLOPs of one forward and of one online step (forward + loss + backward + RMSProp).
+"""Seconds, memory and FLOPs of one online step (forward + loss + backward + RMSProp) per adaptation mode, and where
+the full step's time goes.
 
-    python benchmarks/online_step.py --device cpu --sizes 128x256,256x512 --frames 10 --warmup 2
+    python benchmarks/online_step.py --device cpu --sizes 128x256,256x512 --frames 12 --warmup 2
 
-Prints a Markdown table. "online step" is the step once the matching prior has faded out (after
-Config.prior_frames frames, the steady state); "first frames" is the step while it is on (it costs a full-resolution
-warping-error volume). D = width / 4 at network resolution (64 at 128x256, 128 at 256x512); the frames are
-made at the network size, so Config.max_disp (image px) is D. Peak memory: torch's peak allocation on CUDA; on
-CPU the process's peak RSS (ru_maxrss) above its peak before the first row, which rows run in growing order make a
-fair per-row figure. FLOPs are FlopCounterMode's (convolutions and matmuls; elementwise ops are not counted).
+Two Markdown tables. The first has a row per size and mode: "forward" (prediction only, no autograd), "full"
+(the paper's update of every weight, once the matching prior has faded out after Config.prior_frames updates:
+the steady state), "full+reference" (the same by the reference path, Config.fast off: the feature volume built
+and convolved, contiguous layout), "full+prior" (the first frames, while the prior is on: it costs a
+full-resolution warping-error volume), "mad" (one block per frame), "every:4", "none" (prediction and loss), and
+"full+amp" (bfloat16 autocast). Seconds are the mean over the timed frames (mad's and every:K's steps differ from
+frame to frame), FLOPs the mean over as many frames as a mode's cycle has. Each row runs in a fresh process, so
+that its peak memory is its own: torch's peak allocation on CUDA, on CPU the process's peak RSS above its RSS when
+the row starts (the peak reset there; the model, optimizer and frames count). The frames are random dots at the
+network size, D = width / 4 (64 at 128x256, 128 at 256x512). FLOPs are FlopCounterMode's (convolutions and
+matmuls; elementwise ops are not counted).
+
+The second table splits the full step into its parts, each run alone on the tensors that a real step gives it:
+forward and backward seconds, GFLOP, the fraction of the measured matmul rate, and the MiB the part reads and
+writes (its inputs, outputs and weights, a lower bound on its memory traffic) with the fraction of the measured
+memory bandwidth (a large tensor copy) that it achieves. "volume + first 3D conv" also states the MiB of the
+(2F, D/4+1, H/4, W/4) feature volumes that the reference path builds and the fast path never does.
 """
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import datetime
+import math
+import multiprocessing
 import platform
 import resource
 import statistics
@@ -20,14 +35,20 @@ import time
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch.utils.flop_counter import FlopCounterMode
 
 from osn import Config, Session, run_online
 from osn.data import Frame
-from osn.online import network_max_disp, to_input
+from osn.loss import matching_prior_term, self_supervised_loss
+from osn.online import network_max_disp, remember_good, to_input
+from osn.volume import soft_argmin, volume_conv
 
 COLUMNS = ("size", "D", "mode", "s/frame", "frames/s", "peak memory (MiB)", "params", "GFLOP/frame", "GFLOP/s",
            "of matmul rate")
+PART_COLUMNS = ("size", "part", "forward s", "backward s", "GFLOP", "of matmul rate", "MiB in+out",
+                "of bandwidth")
+MODES = ("forward", "full", "full+reference", "full+prior", "mad", "every:4", "none", "full+amp")
 
 
 def random_dot_frames(n: int, *, height: int, width: int, disp: int, seed: int = 0):
@@ -43,61 +64,174 @@ def sync(device: str) -> None:
         torch.cuda.synchronize()
 
 
-def peak_mib(device: str, rss_before: int) -> float:
-    if device.startswith("cuda"):
-        return torch.cuda.max_memory_allocated() / 2 ** 20
-    return max(0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss_before) / 2 ** 10  # KiB on Linux
+def mode_config(cfg: Config, mode: str) -> Config:
+    """The config of a row: adapt from the mode's name; +amp: bfloat16 autocast; +reference: Config.fast off (the
+    same computation by the reference path); +prior: the matching prior on (else off, and mad past its warm-up of
+    full updates). The guard's spike test is off (its cost is not), so that no timed update is skipped."""
+    adapt, _, extra = mode.partition("+")
+    prior = extra == "prior"
+    return cfg.replace(adapt="none" if adapt == "forward" else adapt, amp=extra == "amp", fast=extra != "reference",
+                       spike_factor=math.inf, matching_prior=cfg.matching_prior if prior else 0.0,
+                       prior_frames=cfg.prior_frames * prior)
 
 
-def forward(cfg: Config, *, frames: int, warmup: int, rss_before: int) -> dict:
+def cycle(cfg: Config, session: Session) -> int:
+    kind, every = cfg.schedule()
+    return len(session.model.blocks()) if kind == "mad" else max(every, 1)
+
+
+def measure_row(cfg: Config, mode: str, frames: int, warmup: int, threads: int | None) -> dict:
+    """One row of the first table, in this (fresh) process."""
+    if threads:
+        torch.set_num_threads(threads)
+    cfg = mode_config(cfg, mode)
+    rss_before = reset_peak_rss()
     session = Session.create(cfg)
-    model = session.model.eval()
     d = network_max_disp(cfg, cfg.width)
-    inputs = [(to_input(f.left, cfg), to_input(f.right, cfg))
-              for f in random_dot_frames(warmup + frames, height=cfg.height, width=cfg.width, disp=d // 2)]
+    video = list(random_dot_frames(warmup + frames, height=cfg.height, width=cfg.width, disp=d // 2))
     if cfg.device.startswith("cuda"):
         torch.cuda.reset_peak_memory_stats()
-    seconds = []
-    with torch.no_grad():
-        for left, right in inputs:
-            start = time.perf_counter()
-            model(left, right, max_disp=d)
-            sync(cfg.device)
-            seconds.append(time.perf_counter() - start)
-        memory = peak_mib(cfg.device, rss_before)
+    if mode == "forward":
+        model, seconds = session.model, []
+        with torch.no_grad():
+            for f in video:
+                left, right = to_input(f.left, cfg), to_input(f.right, cfg)
+                start = time.perf_counter()
+                model(left, right, max_disp=d)
+                sync(cfg.device)
+                seconds.append(time.perf_counter() - start)
+            with FlopCounterMode(display=False) as counter:
+                model(left, right, max_disp=d)
+        flops = counter.get_total_flops()
+    else:
+        results = list(run_online(session, video))
+        assert all(r.status.split(" ")[0] in ("updated", "predicted") for r in results), [r.status for r in results]
+        seconds = [r.seconds for r in results]
+        n = cycle(cfg, session)
         with FlopCounterMode(display=False) as counter:
-            model(left, right, max_disp=d)
-    return {"seconds": statistics.median(seconds[warmup:]), "memory": memory, "model": model,
-            "flops": counter.get_total_flops()}
+            list(run_online(session, random_dot_frames(n, height=cfg.height, width=cfg.width, disp=d // 2, seed=1)))
+        flops = counter.get_total_flops() / n
+    if cfg.device.startswith("cuda"):
+        memory = torch.cuda.max_memory_allocated() / 2 ** 20
+    else:
+        memory = (peak_rss() - rss_before) / 2 ** 10
+    return {"seconds": statistics.mean(seconds[warmup:]), "memory": memory, "flops": flops,
+            "params": sum(p.numel() for p in session.model.parameters())}
 
 
-def online_step(cfg: Config, *, frames: int, warmup: int, rss_before: int) -> dict:
+def status_kib(key: str) -> int:
+    with open("/proc/self/status") as f:
+        return int(next(line for line in f if line.startswith(key + ":")).split()[1])
+
+
+def reset_peak_rss() -> int:
+    """Reset the process's peak RSS (Linux: clear_refs 5) and return the current RSS, KiB; where that is not
+    possible, the peak so far (ru_maxrss), so that a row's peak above it is a lower bound."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return status_kib("VmRSS")
+    except OSError:
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
+def peak_rss() -> int:
+    try:
+        return status_kib("VmHWM")
+    except OSError:
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
+def timed(fn, device: str, repeats: int = 3) -> float:
+    """Best of `repeats` calls of fn after one warm-up."""
+    fn()
+    best = float("inf")
+    for _ in range(repeats):
+        sync(device)
+        start = time.perf_counter()
+        fn()
+        sync(device)
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def mib(*tensors) -> float:
+    return sum(t.numel() * t.element_size() for t in tensors if isinstance(t, torch.Tensor)) / 2 ** 20
+
+
+def breakdown(cfg: Config, *, warmup: int) -> list[tuple[str, float, float, float, float, str]]:
+    """The full step's parts, each alone on the inputs that a real step (after `warmup` frames) gives it:
+    (part, forward s, backward s, FLOP of forward + backward, MiB in+out, note)."""
     session = Session.create(cfg)
     d = network_max_disp(cfg, cfg.width)
-    if cfg.device.startswith("cuda"):
-        torch.cuda.reset_peak_memory_stats()
-    results = list(run_online(session, random_dot_frames(warmup + frames, height=cfg.height, width=cfg.width,
-                                                         disp=d // 2)))
-    memory = peak_mib(cfg.device, rss_before)
-    with FlopCounterMode(display=False) as counter:
-        next(run_online(session, random_dot_frames(1, height=cfg.height, width=cfg.width, disp=d // 2, seed=1)))
-    assert all(r.status == "updated" for r in results), [r.status for r in results]
-    return {"seconds": statistics.median(r.seconds for r in results[warmup:]), "memory": memory,
-            "model": session.model, "flops": counter.get_total_flops()}
+    video = list(random_dot_frames(warmup + 1, height=cfg.height, width=cfg.width, disp=d // 2))
+    list(run_online(session, video[:warmup]))
+    model, dev = session.model, cfg.device
+    left, right = to_input(video[-1].left, cfg), to_input(video[-1].right, cfg)
+    m = model.match_net
+    names = {"feature_net": "Feature-Net (both views)", "feature_lstm": "feature cLSTM",
+             "match_net.enc0": "3D encoder, full volume (enc0)", "match_net.enc1": "3D encoder, 1/2 (enc1)",
+             "match_net.enc2": "3D encoder, 1/4 (enc2)", "match_net.lstm": "bottleneck cLSTM (3D)",
+             "match_net.dec1": "3D decoder, 1/2 (dec1)", "match_net.dec0": "3D decoder, full volume (dec0)",
+             "match_net.project": "projection to cost"}
+    captured = {}
+    modules = dict(model.named_modules())
+    def keep(key):
+        def hook(module, args, output):
+            captured[key] = (args, output)   # returns None: the output stays as it is
+        return hook
+
+    hooks = [modules[k].register_forward_hook(keep(k)) for k in [*names, "match_net"]]
+    with torch.no_grad():
+        out = model(left, right, max_disp=d)
+    for hook in hooks:
+        hook.remove()
+    (ref, other, levels), cost = captured["match_net"]
+    prior_off = cfg.replace(matching_prior=0)
+    parts = [(names[k], modules[k], captured[k][0], [modules[k]], "") for k in names]
+    parts.insert(2, ("volume + first 3D conv (fused)" if cfg.fast else "volume + first 3D conv (reference)",
+                     lambda r, o: F.leaky_relu(volume_conv(r, o, levels, m.first, fused=cfg.fast), 0.1),
+                     (ref, other), [m.first],
+                     f"the reference's feature volumes: {2 * ref.numel() * levels * 2 * 4 / 2 ** 20:.0f} MiB"))
+    parts += [
+        ("upsampling + soft-argmin", lambda c: model.scale * soft_argmin(
+            F.interpolate(c, size=left.shape[2:], mode="bilinear", align_corners=False)), (cost,), [], ""),
+        ("loss (photometric + smoothness)", lambda dl, dr: self_supervised_loss(
+            left, right, {"disp_left": dl, "disp_right": dr}, prior_off)[0],
+         (out["disp_left"], out["disp_right"]), [], "both views"),
+        ("matching prior (first frames only)", lambda c: matching_prior_term(
+            c, left, right, temperature=cfg.prior_temperature, step=cfg.scale), (out["cost"],), [], ""),
+    ]
+    rows = []
+    for name, fn, inputs, weights, note in parts:
+        leaves = [t.detach().clone().requires_grad_(t.is_floating_point() and t.dim() > 1) for t in inputs
+                  if isinstance(t, torch.Tensor)]
+        call = (lambda fn=fn, leaves=leaves: fn(*leaves))
+        y = call()
+        grad = torch.randn_like(y) if y.dim() else torch.ones_like(y)
+        forward = timed(call, dev)
+        total = timed(lambda: call().backward(grad), dev)
+        with FlopCounterMode(display=False) as counter:
+            call().backward(grad)
+        params = [p for mod in weights for p in mod.parameters()]
+        rows.append((name, forward, total - forward, counter.get_total_flops(), mib(*leaves, y, *params), note))
+    opt = session.optimizer
+    rows.append(("RMSProp step + guard's copy", timed(lambda: (remember_good(session), opt.step()), dev), 0.0, 0.0,
+                 4 * mib(*model.parameters()), "weights, mean squares, gradients, copy"))
+    return rows
 
 
 def matmul_rate(device: str, *, n: int = 2048, repeats: int = 3) -> float:
     """This machine's float32 matmul FLOP/s, best of `repeats` n x n @ n x n products."""
     a, b = torch.randn(n, n, device=device), torch.randn(n, n, device=device)
-    torch.mm(a, b)
-    sync(device)
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        torch.mm(a, b)
-        sync(device)
-        best = min(best, time.perf_counter() - start)
-    return 2 * n ** 3 / best
+    return 2 * n ** 3 / timed(lambda: torch.mm(a, b), device, repeats)
+
+
+def bandwidth(device: str, *, mib_size: int = 256) -> float:
+    """Bytes/s of a large float32 tensor copy (read + write)."""
+    src = torch.randn(mib_size * 2 ** 18, device=device)
+    dst = torch.empty_like(src)
+    return 2 * src.numel() * 4 / timed(lambda: dst.copy_(src), device)
 
 
 def device_name(device: str) -> str:
@@ -110,43 +244,57 @@ def device_name(device: str) -> str:
         return platform.processor() or platform.machine()
 
 
+def table(columns, rows) -> str:
+    return "\n".join(["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns),
+                      *("| " + " | ".join(r) + " |" for r in rows)])
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--device", default="cpu", help="cpu or cuda")
     p.add_argument("--sizes", default="128x256,256x512", help="HxW at network resolution, comma separated")
-    p.add_argument("--frames", type=int, default=10, help="timed frames per row (the median is reported)")
+    p.add_argument("--modes", default=",".join(MODES), help=f"rows of the first table ({', '.join(MODES)})")
+    p.add_argument("--frames", type=int, default=12, help="timed frames per row (the mean is reported)")
     p.add_argument("--warmup", type=int, default=2, help="untimed frames before them")
     p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
-    p.add_argument("--smallest", action="store_true", help="one tiny size (64x128, 2 frames, 1 warm-up): a test run")
+    p.add_argument("--smallest", action="store_true", help="one tiny size (64x128, 4 frames, 1 warm-up): a test run")
     args = p.parse_args(argv)
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         p.error(f"--device {args.device}: torch sees no CUDA GPU")
     if args.threads:
         torch.set_num_threads(args.threads)
     if args.smallest:
-        args.sizes, args.frames, args.warmup = "64x128", 2, 1
-    sizes = sorted((tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")), key=lambda hw: hw[0] * hw[1])
-    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        args.sizes, args.frames, args.warmup = "64x128", 4, 1
+    modes = args.modes.split(",")
+    if unknown := set(modes) - set(MODES):
+        p.error(f"--modes: unknown {', '.join(sorted(unknown))}; valid: {', '.join(MODES)}")
+    sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
 
-    rows = []
+    rows, part_rows = [], []
+    peak = matmul_rate(args.device)
+    spawn = multiprocessing.get_context("spawn")
     for h, w in sizes:
         cfg = Config(height=h, width=w, max_disp=w // 4, device=args.device)
-        for mode, bench, c in (("forward", forward, cfg), ("online step", online_step, cfg.replace(matching_prior=0)),
-                               ("online step, first frames", online_step, cfg)):
-            r = bench(c, frames=args.frames, warmup=args.warmup, rss_before=rss_before)
+        for mode in modes:
+            with concurrent.futures.ProcessPoolExecutor(1, mp_context=spawn) as pool:
+                r = pool.submit(measure_row, cfg, mode, args.frames, args.warmup, args.threads).result()
             rows.append((f"{h}x{w}", network_max_disp(cfg, w), mode, r))
-    peak = matmul_rate(args.device)  # last, so that its buffers do not hide the rows' memory
+        part_rows += [(f"{h}x{w}", *part) for part in breakdown(cfg, warmup=args.warmup)]
+    peak, memory_rate = max(peak, matmul_rate(args.device)), bandwidth(args.device)  # the rate before or after
 
     print(f"torch {torch.__version__}, {args.device}: {device_name(args.device)}, {torch.get_num_threads()} threads, "
           f"{datetime.datetime.now().astimezone().isoformat(timespec='seconds')}")
-    print(f"float32 matmul (2048x2048 @ 2048x2048): {peak / 1e9:.1f} GFLOP/s\n")
-    print("| " + " | ".join(COLUMNS) + " |")
-    print("|" + "---|" * len(COLUMNS))
-    for size, d, mode, r in rows:
-        rate = r["flops"] / r["seconds"]
-        params = sum(p.numel() for p in r["model"].parameters())
-        print(f"| {size} | {d} | {mode} | {r['seconds']:.4g} | {1 / r['seconds']:.4g} | {r['memory']:.0f} | "
-              f"{params:,} | {r['flops'] / 1e9:.2f} | {rate / 1e9:.2f} | {rate / peak:.1%} |")
+    print(f"float32 matmul (2048x2048 @ 2048x2048, the better of before and after the rows): "
+          f"{peak / 1e9:.1f} GFLOP/s; "
+          f"memory bandwidth (256 MiB copy): {memory_rate / 1e9:.1f} GB/s\n")
+    print(table(COLUMNS, [(size, str(d), mode, f"{r['seconds']:.4g}", f"{1 / r['seconds']:.4g}", f"{r['memory']:.0f}",
+                           f"{r['params']:,}", f"{r['flops'] / 1e9:.2f}", f"{r['flops'] / r['seconds'] / 1e9:.2f}",
+                           f"{r['flops'] / r['seconds'] / peak:.1%}") for size, d, mode, r in rows]))
+    print("\nWhere the full step's time goes (each part alone; forward + backward):\n")
+    print(table(PART_COLUMNS, [(size, name + (f" ({note})" if note else ""), f"{fwd:.4f}", f"{bwd:.4f}",
+                                f"{flops / 1e9:.2f}", f"{flops / (fwd + bwd) / peak:.1%}", f"{size_mib:.0f}",
+                                f"{size_mib * 2 ** 20 / (fwd + bwd) / memory_rate:.1%}")
+                               for size, name, fwd, bwd, flops, size_mib, note in part_rows]))
 
 
 if __name__ == "__main__":

@@ -89,6 +89,8 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--overwrite", action="store_true", help="replace the results already in --out")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     add_config_flags(p)
+    p.add_argument("--no-backprop", dest="adapt", action="store_const", const="none", default=argparse.SUPPRESS,
+                   help="the paper's 'without backprop' (ablation types 1, 3): --adapt none")
     return top
 
 
@@ -167,7 +169,10 @@ def configure(args) -> tuple[Config, dict | None]:
     """preset < checkpoint's config < explicit flags. Returns the config and, with --checkpoint, the overrides
     to hand to load_checkpoint."""
     flags = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config) if hasattr(args, f.name)}
-    cfg, overrides = PRESETS[args.preset].replace(**flags), None
+    try:
+        cfg, overrides = PRESETS[args.preset].replace(**flags), None
+    except ValueError as e:  # Config's own check of a value (adapt)
+        raise UsageError(f"--{e}") from None
     if args.checkpoint:
         if args.method != "osn":
             raise UsageError("--checkpoint: only --method osn learns; sgbm has no checkpoint")

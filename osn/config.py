@@ -18,6 +18,8 @@ class Config:
     match_channels: int = 16        # paper silent: width of the 3D hourglass at full volume resolution
     lstm: bool = True               # §3.5: two cLSTMs; False: each replaced by a plain conv block (ablation types 1, 2)
     lstm_kernel: int = 3            # §3.5: "very small kernels for the cLSTM (e.g. 3x3)"
+    fast: bool = True               # the same computation, faster (osn.volume.volume_conv); False: the reference
+    amp: bool = False               # the network in bfloat16 (autocast, CPU or CUDA), the loss in float32
     # loss (§4.2)
     mu: float = 0.05                # weight of the regularization term
     lambda1: float = 0.8            # SSIM weight
@@ -26,15 +28,27 @@ class Config:
     lr_consistency: float = 0.0     # paper silent: weight of |d_L - warp(d_R)|, from the right-to-left volume; 0: off
     matching_prior: float = 0.1     # paper silent: weight of the cross-entropy to the warping-error distribution
     prior_temperature: float = 0.02 # its temperature, in units of the warping error (images in [0, 1])
-    prior_frames: int = 100         # the prior fades out linearly over this many frames (0: it never fades)
+    prior_frames: int = 100         # the prior fades out linearly over this many updates (0: it never fades)
     # online learning (§4.1, §5)
-    backprop: bool = True           # §4.1: online backprop after every forward (False: ablation types 1, 3)
+    adapt: str = "full"             # full (§4.1: all weights every frame), mad, every:K, none (osn.online)
     lr: float = 1e-3                # §5: RMSProp, constant learning rate 0.001
     rms_decay: float = 0.9          # RMSProp decay: TensorFlow's default (the paper's framework)
     spike_factor: float = 5.0       # a loss above this multiple of its running mean skips the update
     max_failures: int = 5           # consecutive skipped updates before the last good weights are restored
     seed: int = 0
     device: str = "cpu"
+
+    def __post_init__(self):
+        self.schedule()  # a bad adapt fails here, where the config is made
+
+    def schedule(self) -> tuple[str, int]:
+        """adapt as (kind, K): ("full", 1), ("mad", 1), ("every", K) or ("none", 0); K: update every K-th frame."""
+        kind, _, k = self.adapt.partition(":")
+        if kind in ("full", "mad", "none") and not k:
+            return kind, 0 if kind == "none" else 1
+        if kind == "every" and k.isdigit() and int(k) >= 1:
+            return kind, int(k)
+        raise ValueError(f"adapt {self.adapt!r}: expected full, mad, every:K (K >= 1) or none")
 
     def nearest_size(self) -> tuple[int, int]:
         """The (height, width) nearest to this config's that the network takes: multiples of 4 * scale (its deepest

@@ -80,7 +80,7 @@ def require(path, kind: str) -> Path:
 
 def session(cfg: Config, checkpoint: str = "", **changes) -> Session:
     """Random weights from cfg (§5: no pre-training), or a checkpoint's weights, optimizer and cLSTM states run at
-    cfg's size, disparity range and device; changes: other fields that leave the architecture alone (backprop)."""
+    cfg's size, disparity range and device; changes: other fields that leave the architecture alone (adapt)."""
     if not checkpoint:
         return Session.create(cfg.replace(**changes))
     return load_checkpoint(require(checkpoint, "checkpoint"), height=cfg.height, width=cfg.width,
@@ -316,7 +316,8 @@ def run_type(kind: int, checkpoints: dict[bool, Path], cfg: Config, frames, *, k
     """Ablation type 1-4 (TYPES) on frames, from the primed checkpoint of its architecture; types 1 and 3 never
     update the weights, types 2 and 4 keep learning."""
     lstm, backprop = TYPES[kind]
-    return run_osn(session(cfg, str(checkpoints[lstm]), backprop=backprop), frames, keep=keep, desc=f"type {kind}")
+    return run_osn(session(cfg, str(checkpoints[lstm]), adapt="full" if backprop else "none"), frames, keep=keep,
+                   desc=f"type {kind}")
 
 
 # --- records -------------------------------------------------------------------------------------------------------

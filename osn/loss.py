@@ -13,12 +13,12 @@ import torch.nn.functional as F
 from .config import Config
 
 
-def warp(source: torch.Tensor, disp: torch.Tensor, *, sign: int) -> tuple[torch.Tensor, torch.Tensor]:
+def warp(source: torch.Tensor, disp: torch.Tensor, *, sign: int | torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Sample `source` at (x + sign * disp, y), bilinear and differentiable in `disp`.
 
     sign=-1 rebuilds the left view from the right one with d_L; sign=+1 the right view from the left one with
-    d_R. Returns the warped image and a mask of pixels whose source lies inside the image (§ "pixels that warp
-    outside the image must not pull the loss").
+    d_R; a (B, 1, 1, 1) tensor of signs does both in one batch. Returns the warped image and a mask of pixels
+    whose source lies inside the image (§ "pixels that warp outside the image must not pull the loss").
     """
     b, _, h, w = source.shape
     xs = torch.arange(w, device=disp.device, dtype=disp.dtype).view(1, 1, 1, w) + sign * disp
@@ -32,9 +32,9 @@ def warp(source: torch.Tensor, disp: torch.Tensor, *, sign: int) -> tuple[torch.
 def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """Per-pixel SSIM (Wang et al. 2004) over 3x3 windows, as in monodepth."""
     c1, c2 = 0.01 ** 2, 0.03 ** 2
-    pool = lambda t: F.avg_pool2d(t, 3, 1, 1, count_include_pad=False)  # noqa: E731
-    mx, my = pool(x), pool(y)
-    sx, sy, sxy = pool(x * x) - mx ** 2, pool(y * y) - my ** 2, pool(x * y) - mx * my
+    mx, my, sx, sy, sxy = F.avg_pool2d(torch.cat([x, y, x * x, y * y, x * y], 1), 3, 1, 1,
+                                       count_include_pad=False).chunk(5, dim=1)
+    sx, sy, sxy = sx - mx ** 2, sy - my ** 2, sxy - mx * my
     return ((2 * mx * my + c1) * (2 * sxy + c2)) / ((mx ** 2 + my ** 2 + c1) * (sx + sy + c2))
 
 
@@ -53,7 +53,9 @@ def second_derivatives(t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def masked_mean(t: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    return (t * mask).sum() / mask.expand_as(t).sum().clamp_min(1.0)
+    """The mean of t over the mask of each batch element, averaged over the batch."""
+    dims = tuple(range(1, t.dim()))
+    return ((t * mask).sum(dims) / mask.expand_as(t).sum(dims).clamp_min(1.0)).mean()
 
 
 def data_term(image: torch.Tensor, recon: torch.Tensor, mask: torch.Tensor, *, lambda1: float = 0.8,
@@ -77,17 +79,16 @@ def matching_cost(reference: torch.Tensor, other: torch.Tensor, levels: int) -> 
     """(B, 3, H, W) x2 -> (B, levels, H, W): the warping error of every integer disparity d, |I_ref(x) - I_other(x - d)|
     plus the same for the u-gradient, averaged over channels and 5x5 windows. Disparities that leave the image
     get the pixel's mean cost over those that do not, so they neither attract nor repel."""
-    w = other.shape[3]
-
-    def shifted(t):  # (B, C, levels, H, W), level d = t(x - d), nan outside
-        return F.pad(t, (levels - 1, 0), value=float("nan")).unfold(3, w, 1).flip(3).permute(0, 1, 3, 2, 4)
-
-    ref_du, oth_du = gradients(reference)[0], gradients(other)[0]
-    err = ((reference.unsqueeze(2) - shifted(other)).abs() + (ref_du.unsqueeze(2) - shifted(oth_du)).abs()).mean(1)
-    outside = err.isnan()
-    fill = torch.where(outside, torch.zeros_like(err), err).sum(1, keepdim=True) / (~outside).sum(1, keepdim=True)
-    err = torch.where(outside, fill.expand_as(err), err)
-    return F.avg_pool2d(err, 5, 1, 2, count_include_pad=False)
+    b, _, h, w = other.shape
+    ref = torch.cat([reference, gradients(reference)[0]], 1)              # (B, 6, H, W): intensity, u-gradient
+    oth = torch.cat([other, gradients(other)[0]], 1)
+    err = reference.new_zeros(b, levels, h, w)
+    for d in range(min(levels, w)):  # one level at a time: the (B, 6, levels, H, W) differences would not fit a cache
+        err[:, d, :, d:] = (ref[..., d:] - oth[..., : w - d]).abs().sum(1) / reference.shape[1]
+    x = torch.arange(w, device=err.device)
+    inside = (x.view(1, -1) >= torch.arange(levels, device=err.device).view(-1, 1)).view(1, levels, 1, w)
+    fill = err.sum(1, keepdim=True) / (x + 1).clamp_max(levels).to(err.dtype)   # mean over the levels inside
+    return F.avg_pool2d(torch.where(inside, err, fill), 5, 1, 2, count_include_pad=False)
 
 
 def matching_prior_term(cost: torch.Tensor, left: torch.Tensor, right: torch.Tensor, *,
@@ -124,15 +125,15 @@ def pyramid(t: torch.Tensor, levels: int) -> list[torch.Tensor]:
     return out
 
 
-def view_loss(image: torch.Tensor, other: torch.Tensor, disp: torch.Tensor, *, sign: int, cfg: Config,
-              mask: torch.Tensor | None = None) -> torch.Tensor:
-    """Data term of one view on an image pyramid (the disparity averaged and divided down with the images)."""
+def view_loss(image: torch.Tensor, other: torch.Tensor, disp: torch.Tensor, *, sign: int | torch.Tensor,
+              cfg: Config) -> torch.Tensor:
+    """Data term of each view in the batch on an image pyramid (the disparity averaged and divided down with the
+    images), averaged over the batch."""
     total = 0.0
     for k, (img, oth, d) in enumerate(zip(pyramid(image, cfg.loss_scales), pyramid(other, cfg.loss_scales),
                                           pyramid(disp, cfg.loss_scales))):
         recon, inside = warp(oth, d / 2 ** k, sign=sign)
-        m = inside if mask is None else inside * F.interpolate(mask, size=d.shape[2:], mode="nearest")
-        total = total + data_term(img, recon, m, lambda1=cfg.lambda1, lambda2=cfg.lambda2)
+        total = total + data_term(img, recon, inside, lambda1=cfg.lambda1, lambda2=cfg.lambda2)
     return total / cfg.loss_scales
 
 
@@ -147,8 +148,11 @@ def self_supervised_loss(left: torch.Tensor, right: torch.Tensor, out: dict[str,
                          cfg: Config) -> tuple[torch.Tensor, dict[str, float]]:
     """Loss = L_data + mu L_reg over both views, plus the optional left-right and matching-prior terms."""
     dl, dr = out["disp_left"], out["disp_right"]
-    data = (view_loss(left, right, dl, sign=-1, cfg=cfg) + view_loss(right, left, dr, sign=+1, cfg=cfg)) / 2
-    reg = (smoothness_term(dl, left) + smoothness_term(dr, right)) / 2
+    b = left.shape[0]
+    views, others, disps = torch.cat([left, right]), torch.cat([right, left]), torch.cat([dl, dr])  # one batch
+    signs = torch.tensor([-1.0] * b + [1.0] * b, device=left.device).view(-1, 1, 1, 1)
+    data = view_loss(views, others, disps, sign=signs, cfg=cfg)
+    reg = smoothness_term(disps, views)
     loss = data + cfg.mu * reg
     parts = {"data": data, "reg": reg}
     if cfg.lr_consistency > 0:

@@ -7,6 +7,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .clstm import recurrent
+from .volume import volume_conv
 
 
 def conv3d(cin: int, cout: int, *, stride: int = 1) -> nn.Sequential:
@@ -24,7 +25,8 @@ class MatchNet(nn.Module):
     def __init__(self, *, features: int = 32, channels: int = 16, lstm: bool = True, lstm_kernel: int = 3):
         super().__init__()
         c = channels
-        self.enc0 = nn.Sequential(conv3d(2 * features, c), conv3d(c, c))
+        self.first = nn.Conv3d(2 * features, c, 3, padding=1)   # applied to the feature volume by volume_conv
+        self.enc0 = conv3d(c, c)
         self.enc1 = nn.Sequential(conv3d(c, 2 * c, stride=2), conv3d(2 * c, 2 * c))
         self.enc2 = nn.Sequential(conv3d(2 * c, 4 * c, stride=2), conv3d(4 * c, 4 * c))
         self.lstm = recurrent(4 * c, lstm=lstm, kernel=lstm_kernel, dims=3)
@@ -32,11 +34,11 @@ class MatchNet(nn.Module):
         self.dec0 = up3d(2 * c, c)
         self.project = nn.Conv3d(c, 1, 3, padding=1)
 
-    def forward(self, volume: torch.Tensor) -> torch.Tensor:
-        # (B, 2F, D+1, H, W) -> cost (B, D+1, H, W)
-        size = volume.shape[2:]
-        assert all(s % 4 == 0 for s in size[1:]), f"volume H, W must be multiples of 4, got {tuple(size)}"
-        x0 = self.enc0(volume)
+    def forward(self, reference: torch.Tensor, other: torch.Tensor, levels: int, *, fused: bool = True) -> torch.Tensor:
+        # (B, F, H, W) x2 -> cost (B, levels, H, W) of the volume feature_volume(reference, other, levels)
+        assert all(s % 4 == 0 for s in reference.shape[2:]), f"H, W must be multiples of 4, got {reference.shape}"
+        x0 = F.leaky_relu(volume_conv(reference, other, levels, self.first, fused=fused), 0.1)
+        x0 = self.enc0(x0.contiguous(memory_format=torch.channels_last_3d) if fused else x0)
         x1 = self.enc1(x0)
         x2 = self.lstm(self.enc2(x1))                            # bottleneck cLSTM, (B, 4c, ~D/4, H/4, W/4)
         y1 = crop_to(self.dec1(x2), x1) + x1

@@ -9,7 +9,7 @@ from .clstm import recurrent
 from .config import Config
 from .features import FeatureNet
 from .matchnet import MatchNet
-from .volume import feature_volume, soft_argmin
+from .volume import soft_argmin
 
 
 def init_weights(m: nn.Module) -> None:
@@ -38,11 +38,20 @@ class OpenStereoNet(nn.Module):
     def __init__(self, cfg: Config):
         super().__init__()
         self.scale = cfg.scale
+        self.fast = cfg.fast    # the fused first Match-Net layer and channels_last_3d; False: the reference path
         self.feature_net = FeatureNet(features=cfg.features, layers=cfg.feature_layers, scale=cfg.scale)
         self.feature_lstm = recurrent(cfg.features, lstm=cfg.lstm, kernel=cfg.lstm_kernel, dims=2)
         self.match_net = MatchNet(features=cfg.features, channels=cfg.match_channels, lstm=cfg.lstm,
                                   lstm_kernel=cfg.lstm_kernel)
         self.apply(init_weights)
+
+    def blocks(self) -> dict[str, list[nn.Module]]:
+        """The network in five consecutive parts, input to output, for the one-block-per-frame update (MADNet's
+        "portions"): updating a part near the output needs the backward pass through the parts after it only."""
+        m = self.match_net
+        return {"features": [self.feature_net], "feature lstm": [self.feature_lstm],
+                "encoder": [m.first, m.enc0, m.enc1, m.enc2], "bottleneck lstm": [m.lstm],
+                "decoder": [m.dec1, m.dec0, m.project]}
 
     def reset(self) -> None:
         """Forget the video so far (clear both cLSTM states); the weights are kept."""
@@ -61,9 +70,9 @@ class OpenStereoNet(nn.Module):
         fl, fr = feats[:b], feats[b:]
         levels = max_disp // s + 1
         assert max_disp % s == 0, f"max_disp must be a multiple of {s}, got {max_disp}"
-        vol_l = feature_volume(fl, fr, levels)                                   # (B, 2F, D/s+1, H/s, W/s)
-        vol_r = feature_volume(fr.flip(3), fl.flip(3), levels)                   # right-to-left, mirrored
-        cost = self.match_net(torch.cat([vol_l, vol_r]))                         # (2B, D/s+1, H/s, W/s)
+        # the left-to-right volume and the mirrored right-to-left one, as a batch of two (never built when fast)
+        cost = self.match_net(torch.cat([fl, fr.flip(3)]), torch.cat([fr, fl.flip(3)]), levels,
+                              fused=self.fast)                                   # (2B, D/s+1, H/s, W/s)
         cost = F.interpolate(cost, size=(h, w), mode="bilinear", align_corners=False)  # (2B, D/s+1, H, W)
         disp = s * soft_argmin(cost)                                             # level k is disparity s * k
         return {"disp_left": disp[:b], "disp_right": disp[b:].flip(3), "cost": cost[:b]}

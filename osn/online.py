@@ -1,10 +1,13 @@
 """The online loop (§4.1): for each frame, predict, record, compute the loss, backprop, one RMSProp step.
 
 `run_online` is the one loop of the project; the CLI, the notebooks, the tests and the benchmarks all iterate it.
+Besides the paper's full update (Config.adapt "full") it takes cheaper ones: "every:K" (a full update every K-th
+frame, prediction only on the others), "mad" (one of the network's five blocks per frame, chosen as MADNet,
+Tonioni et al. CVPR 2019, does; MADNet adapts a trained net, so from random weights the first cfg.prior_frames
+updates, while the matching prior fades, update every block) and "none" (prediction only).
 """
 from __future__ import annotations
 
-import copy
 import dataclasses
 import math
 import time
@@ -25,14 +28,17 @@ from .network import OpenStereoNet
 @dataclass
 class Session:
     """What the online learner carries from frame to frame: the network (with its cLSTM states), the optimizer,
-    the config, and the guard's memory (running loss, consecutive failures, last good weights)."""
+    the config, the guard's memory (running loss, consecutive failures, last good weights) and MAD's (see
+    `choose_block`)."""
     cfg: Config
     model: OpenStereoNet
     optimizer: torch.optim.Optimizer
     frames_seen: int = 0
+    updates: int = 0                # frames whose update was attempted: the matching prior fades over these
     loss_mean: float | None = None
     failures: int = 0
-    good: dict | None = field(default=None, repr=False)
+    mad: dict = field(default_factory=lambda: {"scores": None, "last": None, "losses": None})
+    good: tuple[list, list] | None = field(default=None, repr=False)   # (live tensors, their saved copies)
 
     @classmethod
     def create(cls, cfg: Config) -> "Session":
@@ -49,7 +55,7 @@ class Session:
 
 def rmsprop(params, cfg: Config) -> torch.optim.RMSprop:
     """RMSProp (§5) with its mean square started at the first gradient's square (see `start_mean_square`)."""
-    return torch.optim.RMSprop(list(params), lr=cfg.lr, alpha=cfg.rms_decay, eps=1e-8)
+    return torch.optim.RMSprop(list(params), lr=cfg.lr, alpha=cfg.rms_decay, eps=1e-8, foreach=True)
 
 
 def start_mean_square(opt: torch.optim.RMSprop) -> None:
@@ -72,7 +78,8 @@ def save_checkpoint(session: Session, path: str | Path) -> None:
     """Weights, optimizer, config, cLSTM states and frame count: enough to continue exactly where it stopped."""
     torch.save({"config": dataclasses.asdict(session.cfg), "model": session.model.state_dict(),
                 "optimizer": session.optimizer.state_dict(), "lstm": [c.state for c in lstm_cells(session.model)],
-                "frames_seen": session.frames_seen, "loss_mean": session.loss_mean}, path)
+                "frames_seen": session.frames_seen, "updates": session.updates, "loss_mean": session.loss_mean,
+                "mad": session.mad}, path)
 
 
 def load_checkpoint(path: str | Path, **overrides) -> Session:
@@ -85,6 +92,7 @@ def load_checkpoint(path: str | Path, **overrides) -> Session:
     for cell, state in zip(lstm_cells(session.model), ckpt["lstm"]):
         cell.state = None if state is None else tuple(s.to(dev) for s in state)
     session.frames_seen, session.loss_mean = ckpt["frames_seen"], ckpt["loss_mean"]
+    session.updates, session.mad = ckpt["updates"], ckpt["mad"]
     return session
 
 
@@ -96,7 +104,7 @@ class FrameResult:
     parts: dict[str, float]
     metrics: dict[str, float]
     seconds: float
-    status: str                 # "updated", "predicted" (backprop off), "skipped: ...", "restored: ..."
+    status: str                 # "updated", "updated <block>" (mad), "predicted", "skipped: ...", "restored: ..."
     disp: np.ndarray            # (H, W) float32 left disparity at the frame's own resolution, px
     disp_right: np.ndarray
 
@@ -118,22 +126,38 @@ def to_input(image: np.ndarray, cfg: Config) -> torch.Tensor:
 def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
     """Yield one FrameResult per frame of `frames` (osn.data.Frame objects, any resolution).
 
-    The prediction is recorded and scored before this frame's update, as all online peers do. An update is
-    skipped when the loss is non-finite or above cfg.spike_factor x its running mean; after cfg.max_failures
-    consecutive skips the last weights that gave a good loss are restored and the cLSTMs reset.
+    The prediction is recorded and scored before this frame's update, as all online peers do. A frame that is
+    not updated (adapt "none", or between every:K's updates) is predicted without autograd and its loss is
+    recorded without the matching prior. An update is skipped when the loss is non-finite or above
+    cfg.spike_factor x its running mean; after cfg.max_failures consecutive skips the last weights that gave a
+    good loss are restored and the cLSTMs reset.
     """
     cfg, model = session.cfg, session.model
-    model.train(cfg.backprop)
+    kind, every = cfg.schedule()
     for index, frame in enumerate(frames):
         start = time.perf_counter()
         h0, w0 = frame.left.shape[:2]
         left, right = to_input(frame.left, cfg), to_input(frame.right, cfg)
-        with torch.set_grad_enabled(cfg.backprop):
-            out = model(left, right, max_disp=network_max_disp(cfg, w0))
+        learn = every > 0 and session.frames_seen % every == 0
+        mad = kind == "mad" and session.updates >= cfg.prior_frames   # from scratch, all blocks until the prior is off
+        block = choose_block(session) if learn and mad else None
+        for name, modules in model.blocks().items():   # autograd then computes what this update needs, no more
+            for p in (p for m in modules for p in m.parameters()):
+                p.requires_grad_(block in (None, name))
+        with torch.set_grad_enabled(learn):
+            with torch.autocast(left.device.type, dtype=torch.bfloat16, enabled=cfg.amp):
+                out = model(left, right, max_disp=network_max_disp(cfg, w0))
+            out = {k: v.float() for k, v in out.items()}
             loss, parts = self_supervised_loss(left, right, out, cfg.replace(
-                matching_prior=prior_weight(cfg, session.frames_seen)))
+                matching_prior=prior_weight(cfg, session.updates) if learn else 0.0))
         value = float(loss.detach())
-        status = _update(session, loss, value) if cfg.backprop else "predicted"
+        status = "predicted"
+        if learn:
+            status = _update(session, loss, value)
+            session.updates += 1
+        if mad:
+            reward_block(session, value, block)
+            status = f"{status} {block}" if status == "updated" else status
         disp = to_resolution(out["disp_left"][0, 0].detach().cpu().numpy(), (h0, w0))
         disp_right = to_resolution(out["disp_right"][0, 0].detach().cpu().numpy(), (h0, w0))
         session.frames_seen += 1
@@ -141,13 +165,58 @@ def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
                           status, disp, disp_right)
 
 
-def prior_weight(cfg: Config, frames_seen: int) -> float:
-    """The matching prior's weight at this frame. It is a crutch for the start from random weights (see
-    osn.loss.matching_prior_term); kept on, it holds the net near a 5x5 block matcher's answer (measured on
-    Motorcycle at 256x384: bad-1px 40% at 200 frames with it, 33% with it switched off after 100)."""
+def choose_block(session: Session) -> str:
+    """MAD's choice of the block to update: a sample from the softmax of the blocks' scores, seeded by cfg.seed
+    and the frame count (so that a run, and a run continued from a checkpoint, are reproducible)."""
+    names = list(session.model.blocks())
+    mad = session.mad
+    if mad["scores"] is None:
+        mad["scores"] = [0.0] * len(names)
+    scores = np.asarray(mad["scores"])
+    prob = np.exp(scores - scores.max())
+    rng = np.random.default_rng([session.cfg.seed, session.frames_seen])
+    return names[rng.choice(len(names), p=prob / prob.sum())]
+
+
+def reward_block(session: Session, loss: float, block: str) -> None:
+    """MADNet's reward (Tonioni et al. 2019, Alg. 1): how far this frame's loss is below the one that the last two
+    frames' trend predicts (2 L[t-1] - L[t-2]) is credited to the block updated one frame before (its update is
+    what this frame's prediction is the first to show); all scores decay by 0.99. `block`: this frame's."""
+    mad = session.mad
+    if not math.isfinite(loss):
+        mad["last"] = None
+        return
+    prev, prev2 = mad["losses"] if mad["losses"] else (loss, loss)
+    gain = 2 * prev - prev2 - loss
+    names = list(session.model.blocks())
+    mad["scores"] = [0.99 * v for v in (mad["scores"] or [0.0] * len(names))]
+    if mad["last"] is not None:
+        mad["scores"][names.index(mad["last"])] += 0.01 * gain
+    mad["last"], mad["losses"] = block, (loss, prev)
+
+
+def prior_weight(cfg: Config, updates: int) -> float:
+    """The matching prior's weight at this update (the count of updates before it). It is a crutch for the start
+    from random weights (see osn.loss.matching_prior_term); kept on, it holds the net near a 5x5 block matcher's
+    answer (measured on Motorcycle at 256x384: bad-1px 40% at 200 frames with it, 33% with it switched off after
+    100)."""
     if cfg.prior_frames <= 0:
         return cfg.matching_prior
-    return cfg.matching_prior * max(0.0, 1 - frames_seen / cfg.prior_frames)
+    return cfg.matching_prior * max(0.0, 1 - updates / cfg.prior_frames)
+
+
+def remember_good(session: Session) -> None:
+    """Copy the weights and RMSProp's mean squares aside (into the same buffers from the second frame on): the
+    weights that the guard restores."""
+    opt = session.optimizer
+    params = [p for group in opt.param_groups for p in group["params"]]
+    live = [p.detach() for p in params] + [opt.state[p]["square_avg"] for p in params if opt.state[p]]
+    with torch.no_grad():
+        if session.good is None or len(session.good[0]) != len(live):
+            session.good = (live, [t.clone() for t in live])
+        else:
+            for saved, t in zip(session.good[1], live):
+                saved.copy_(t)
 
 
 def _update(session: Session, loss: torch.Tensor, value: float) -> str:
@@ -158,13 +227,13 @@ def _update(session: Session, loss: torch.Tensor, value: float) -> str:
     elif session.loss_mean is not None and session.frames_seen > 10 and value > cfg.spike_factor * session.loss_mean:
         problem = f"loss spike ({value:.3g} > {cfg.spike_factor:g} x {session.loss_mean:.3g})"
     if problem is None:
-        session.good = {"model": copy.deepcopy(model.state_dict()), "optimizer": copy.deepcopy(opt.state_dict())}
+        remember_good(session)
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        grads = [p.grad for p in model.parameters() if p.grad is not None]
-        if not all(torch.isfinite(g).all() for g in grads):
+        norm = torch.nn.utils.get_total_norm([p.grad for p in model.parameters() if p.grad is not None])
+        if not torch.isfinite(norm):
             problem = "non-finite gradient"
-        elif not any(g.any() for g in grads):
+        elif norm == 0:
             problem = "zero gradient"     # a dead net (e.g. every disparity out of range): restoring may revive it
         else:
             start_mean_square(opt)
@@ -177,8 +246,9 @@ def _update(session: Session, loss: torch.Tensor, value: float) -> str:
         return "updated"
     session.failures += 1
     if session.failures >= cfg.max_failures and session.good is not None:
-        model.load_state_dict(session.good["model"])
-        opt.load_state_dict(session.good["optimizer"])
+        with torch.no_grad():
+            for live, saved in zip(*session.good):
+                live.copy_(saved)
         model.reset()
         session.failures = 0
         return f"restored last good weights after: {problem}"

@@ -92,8 +92,19 @@ def test_overwrite_replaces_old_results(pair, tmp_path):
 def test_no_lstm_no_backprop_reach_the_config(pair, tmp_path):
     assert osn_run(pair, tmp_path, "--repeat", "2", "--no-lstm", "--no-backprop", *TINY) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["config"]["lstm"] is False and summary["config"]["backprop"] is False
+    assert summary["config"]["lstm"] is False and summary["config"]["adapt"] == "none"
     assert {r["status"] for r in read_rows(tmp_path)} == {"predicted"}
+
+
+def test_every_adapt_mode_runs_from_the_command_line(pair, tmp_path):
+    expected = {"full": {"updated"}, "every:2": {"updated", "predicted"}, "none": {"predicted"}}
+    for mode in ("full", "mad", "every:2", "none"):
+        assert osn_run(pair, tmp_path / mode.replace(":", "_"), "--repeat", "4", "--adapt", mode, *TINY) == 0
+        statuses = {r["status"] for r in read_rows(tmp_path / mode.replace(":", "_"))}
+        if mode == "mad":
+            assert all(s.split(" ", 1)[0] == "updated" for s in statuses), statuses
+        else:
+            assert statuses == expected[mode], (mode, statuses)
 
 
 def test_checkpoint_continues_with_its_config(pair, tmp_path):
@@ -142,6 +153,7 @@ def bad_inputs(pair, tmp_path):
         ([], "--left and --right, or --source"),
         (["--left", left, "--right", right, "--checkpoint", str(d / "missing.pt")], str(d / "missing.pt")),
         (["--left", left, "--right", right, "--checkpoint", str(d / "junk.pt")], "not an osn checkpoint"),
+        (["--left", left, "--right", right, "--adapt", "sometimes"], "adapt 'sometimes': expected full, mad"),
     ]
     cases = [(["run", *args, "--out", out, "--quiet"], text) for args, text in cases]
     cases.append((["run", "--left", left, "--right", right, "--out", str(d / "done")], str(d / "done")))

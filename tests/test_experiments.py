@@ -115,7 +115,7 @@ def test_ablation_types_start_from_their_primed_net_and_only_2_and_4_learn(tmp_p
     for kind, (has_lstm, learns) in ex.TYPES.items():
         run = ex.run_type(kind, paths, cfg, video)
         start = load_checkpoint(paths[has_lstm]).model.state_dict()
-        assert run.session.cfg.lstm == has_lstm and run.session.cfg.backprop == learns
+        assert run.session.cfg.lstm == has_lstm and (run.session.cfg.adapt != "none") == learns
         same = all(torch.equal(v, run.session.model.state_dict()[k]) for k, v in start.items())
         assert same != learns, kind
 

@@ -3,7 +3,9 @@ import numpy as np
 import torch
 
 from osn import Config
-from osn.loss import data_term, matching_cost, self_supervised_loss, smoothness_term, warp
+import pytest
+
+from osn.loss import data_term, matching_cost, self_supervised_loss, smoothness_term, view_loss, warp
 
 
 def shifted_pair(d=5, h=24, w=48, seed=0):
@@ -55,3 +57,32 @@ def test_self_supervised_loss_prefers_the_true_disparity():
         assert set(parts) == {"data", "reg", "lr", "prior"}
         return float(value)
     assert loss(5) < loss(2) and loss(5) < loss(8)
+
+
+def test_both_views_in_one_batch_give_the_mean_of_the_two_view_losses():
+    """self_supervised_loss computes the left and the right view's terms as one batch of two; that is the mean of
+    the two computed one at a time."""
+    left, right = shifted_pair(d=5)
+    dl, dr = torch.full((1, 1, 24, 48), 4.5), torch.rand(1, 1, 24, 48) * 6
+    cfg = Config(matching_prior=0)
+    _, parts = self_supervised_loss(left, right, {"disp_left": dl, "disp_right": dr}, cfg)
+    one_at_a_time = (view_loss(left, right, dl, sign=-1, cfg=cfg) + view_loss(right, left, dr, sign=1, cfg=cfg)) / 2
+    assert parts["data"] == pytest.approx(float(one_at_a_time), rel=1e-6)
+    assert parts["reg"] == pytest.approx(float(smoothness_term(dl, left) + smoothness_term(dr, right)) / 2, rel=1e-6)
+
+
+def test_matching_cost_equals_its_definition_pixel_by_pixel():
+    rng = np.random.default_rng(1)
+    left, right = (torch.from_numpy(rng.random((1, 3, 6, 9)).astype(np.float32)) for _ in range(2))
+    levels = 4
+    l, r = left[0].numpy(), right[0].numpy()
+    gl, gr = (np.pad(np.diff(t, axis=2), ((0, 0), (0, 0), (0, 1))) for t in (l, r))
+    raw = np.zeros((levels, 6, 9))
+    for d in range(levels):
+        for x in range(9):
+            if x >= d:
+                raw[d, :, x] = (np.abs(l[:, :, x] - r[:, :, x - d]) + np.abs(gl[:, :, x] - gr[:, :, x - d])).mean(0)
+    for x in range(9):  # outside the image: the mean over the levels inside
+        raw[x + 1:, :, x] = raw[: x + 1, :, x].mean(0)
+    pooled = torch.nn.functional.avg_pool2d(torch.from_numpy(raw)[None], 5, 1, 2, count_include_pad=False)[0]
+    assert torch.allclose(matching_cost(left, right, levels)[0].double(), pooled, atol=1e-6)

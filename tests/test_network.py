@@ -2,7 +2,7 @@
 import torch
 
 from osn import Config, OpenStereoNet
-from osn.volume import feature_volume, soft_argmin
+from osn.volume import feature_volume, soft_argmin, volume_conv
 
 CFG = Config(height=32, width=64, max_disp=16)
 
@@ -64,3 +64,37 @@ def test_without_lstms_there_is_no_state():
     lstm_params = sum(p.numel() for p in OpenStereoNet(CFG).parameters())
     conv_params = sum(p.numel() for p in net.parameters())
     assert conv_params < lstm_params
+
+
+def test_fused_volume_conv_equals_the_conv_of_the_built_volume():
+    """The fast path's first Match-Net layer (osn.volume.volume_conv) against conv(feature_volume(...)) in float64,
+    for level counts 1, 2, 3 and more, and a width smaller than the level count."""
+    torch.manual_seed(0)
+    for b, f, h, w, levels in [(2, 4, 3, 9, 5), (1, 3, 4, 6, 1), (1, 3, 4, 6, 2), (1, 3, 4, 6, 3), (1, 2, 3, 4, 7)]:
+        ref, other = torch.randn(b, f, h, w, dtype=torch.float64), torch.randn(b, f, h, w, dtype=torch.float64)
+        conv = torch.nn.Conv3d(2 * f, 3, 3, padding=1).double()
+        fast = volume_conv(ref, other, levels, conv)
+        reference = volume_conv(ref, other, levels, conv, fused=False)
+        assert fast.shape == reference.shape == (b, 3, levels, h, w)
+        assert (fast - reference).abs().max() < 1e-12, (b, f, h, w, levels)
+
+
+def test_fast_path_matches_the_reference_path():
+    """The whole network, outputs and weight gradients: fast (fused first layer, channels_last_3d) against the
+    reference, same weights, float32. Measured relative error: 7e-8 on the disparities, 7e-7 on the cost and 5e-7 on
+    the weight gradients."""
+    torch.manual_seed(0)
+    cfg = Config(height=32, width=64, max_disp=16)
+    nets = [OpenStereoNet(cfg.replace(fast=fast)) for fast in (False, True)]
+    nets[1].load_state_dict(nets[0].state_dict())
+    left, right = torch.rand(1, 3, 32, 64), torch.rand(1, 3, 32, 64)
+    outs, grads = [], []
+    for net in nets:
+        out = net(left, right, max_disp=16)
+        (out["disp_left"].square().mean() + out["disp_right"].mean() + out["cost"].std()).backward()
+        outs.append(out)
+        grads.append(torch.cat([p.grad.flatten() for p in net.parameters()]))
+    for key in ("disp_left", "disp_right", "cost"):
+        ref, fast = outs[0][key], outs[1][key]
+        assert (fast - ref).norm() / ref.norm() < 1e-5, key
+    assert (grads[1] - grads[0]).norm() / grads[0].norm() < 1e-4

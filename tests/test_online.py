@@ -42,18 +42,73 @@ def test_online_steps_change_every_weight_and_backprop_off_changes_none():
     assert [r.status for r in results] == ["updated", "updated"]
     assert all(not torch.equal(a, b) for a, b in zip(before, weights(session)))
 
-    frozen = Session.create(CFG.replace(backprop=False))
+    frozen = Session.create(CFG.replace(adapt="none"))
     before = weights(frozen)
     results = list(run_online(frozen, video(3)))
     assert {r.status for r in results} == {"predicted"}
     assert all(torch.equal(a, b) for a, b in zip(before, weights(frozen)))
 
 
+def changed_blocks(session, before):
+    """The names of the network's blocks (OpenStereoNet.blocks) whose weights differ from `before`."""
+    after = dict(zip([n for n, _ in session.model.named_parameters()], weights(session)))
+    names = dict(zip([n for n, _ in session.model.named_parameters()], before))
+    ids = {id(p): n for n, p in session.model.named_parameters()}
+    changed = set()
+    for block, modules in session.model.blocks().items():
+        for p in (p for m in modules for p in m.parameters()):
+            if not torch.equal(names[ids[id(p)]], after[ids[id(p)]]):
+                changed.add(block)
+    return changed
+
+
+def test_the_blocks_cover_every_weight_once():
+    model = Session.create(CFG).model
+    in_blocks = [id(p) for modules in model.blocks().values() for m in modules for p in m.parameters()]
+    assert sorted(in_blocks) == sorted(id(p) for p in model.parameters())
+
+
+def test_mad_updates_the_one_block_it_names_and_nothing_else():
+    session = Session.create(CFG.replace(adapt="mad", prior_frames=2))
+    warm_up = list(run_online(session, video(2)))      # all blocks while the prior fades (and past the first
+    assert [r.status for r in warm_up] == ["updated", "updated"]   # frame's zero gradients)
+    seen = set()
+    for frame in video(8, seed=3):
+        before = weights(session)
+        [r] = run_online(session, [frame])
+        status, block = r.status.split(" ", 1)
+        assert status == "updated" and changed_blocks(session, before) == {block}, r.status
+        seen.add(block)
+    assert len(seen) >= 3                               # sampled, not always the same block
+    assert len(session.mad["scores"]) == 5 and session.mad["last"] == block
+
+
+def test_every_k_updates_every_kth_frame_only():
+    session = Session.create(CFG.replace(adapt="every:3"))
+    for i, frame in enumerate(video(7)):
+        before = weights(session)
+        [r] = run_online(session, [frame])
+        changed = changed_blocks(session, before)
+        if i % 3 == 0:
+            assert r.status == "updated" and changed, i
+        else:
+            assert r.status == "predicted" and not changed and "prior" not in r.parts, i
+    assert session.updates == 3 and session.frames_seen == 7
+
+
+def test_a_bad_adapt_mode_is_refused_where_the_config_is_made():
+    for bad in ("sometimes", "every:0", "every:", "every:x", "mad:2"):
+        with pytest.raises(ValueError, match="adapt"):
+            Config(adapt=bad)
+    assert [Config(adapt=a).schedule() for a in ("full", "mad", "every:4", "none")] == [
+        ("full", 1), ("mad", 1), ("every", 4), ("none", 0)]
+
+
 def test_prediction_is_scored_before_the_update():
     frames = list(video(1))
     session = Session.create(CFG)
     [result] = run_online(session, frames)
-    reference = Session.create(CFG.replace(backprop=False))
+    reference = Session.create(CFG.replace(adapt="none"))
     [before] = run_online(reference, frames)
     assert np.array_equal(result.disp, before.disp)
     assert result.metrics["epe"] == before.metrics["epe"]
@@ -93,8 +148,8 @@ def test_a_broken_frame_is_skipped_and_repeated_failures_restore_the_last_good_w
 
 def test_learning_happens_on_a_random_dot_video():
     """From random weights, 120 frames of a 64x128 random-dot video (10-20 s of CPU). Scored on the non-occluded
-    pixels, the ones the photometric loss can learn (measured 2026-12-13: EPE 5.9 px over the first 5 frames,
-    0.82 px over the last 10; 1.46 px over all pixels)."""
+    pixels, the ones the photometric loss can learn (measured 2026-12-13 with the fast path: EPE 5.8 px over the
+    first 5 frames, 0.92 px over the last 10; 1.44 px over all pixels)."""
     torch.set_num_threads(2)
     cfg = Config(height=64, width=128, max_disp=24)
     epe = [r.metrics["epe_noc"] for r in run_online(Session.create(cfg), random_dot(frames=120, height=64, width=128,
