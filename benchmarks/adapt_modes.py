@@ -19,6 +19,7 @@ from tqdm import tqdm
 
 from osn import Config, Session, run_online
 from osn.data import open_source
+from osn.experiments import markdown
 from osn.metrics import column_means
 
 COLUMNS = ("source", "mode", "EPE", "bad-3px %", "EPE last 10%", "bad-3px last 10%", "s/frame", "frames/s",
@@ -57,11 +58,7 @@ def main(argv: list[str] | None = None) -> None:
             for source in args.sources.split(",") for mode in args.modes.split(",")]
     print(f"torch {torch.__version__}, cpu, {torch.get_num_threads()} threads, {args.height}x{args.width}, "
           f"{args.frames} frames, {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}\n")
-    print("| " + " | ".join(COLUMNS) + " |")
-    print("|" + "---|" * len(COLUMNS))
-    for r in rows:
-        cells = [f"{v:.3g}" if isinstance(v, float) else str(v) for v in (r[c] for c in COLUMNS)]
-        print("| " + " | ".join(cells) + " |")
+    print(markdown(rows, COLUMNS), end="")
 
 
 if __name__ == "__main__":

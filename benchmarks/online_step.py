@@ -40,6 +40,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from osn import Config, Session, run_online
 from osn.data import Frame
+from osn.experiments import markdown
 from osn.loss import matching_prior_term, self_supervised_loss
 from osn.online import network_max_disp, remember_good, to_input
 from osn.volume import soft_argmin, volume_conv
@@ -245,8 +246,8 @@ def device_name(device: str) -> str:
 
 
 def table(columns, rows) -> str:
-    return "\n".join(["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns),
-                      *("| " + " | ".join(r) + " |" for r in rows)])
+    """Rows of formatted cells as a Markdown table (osn.experiments.markdown)."""
+    return markdown([dict(zip(columns, r)) for r in rows], columns).rstrip("\n")
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -47,7 +47,8 @@ def print_layout(root: Path, *, dry_run: bool, depth: int = 3) -> None:
     if dry_run or not root.is_dir():
         return
     print(f"layout of {root}:")
-    for folder in sorted(p for p in root.rglob("*") if p.is_dir() and len(p.relative_to(root).parts) <= depth
+    below = ("*/" * level + "*" for level in range(depth))         # down to `depth` levels, not the whole tree
+    for folder in sorted(p for pattern in below for p in root.glob(pattern) if p.is_dir()
                          and not p.name.startswith(".") and p.name != "archives"):
         files = sum(1 for f in folder.iterdir() if f.is_file() and not f.name.startswith("."))
         print(f"  {folder.relative_to(root)}/" + (f"  ({files} files)" if files else ""))

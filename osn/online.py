@@ -134,16 +134,21 @@ def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
     """
     cfg, model = session.cfg, session.model
     kind, every = cfg.schedule()
+    blocks = {name: [p for m in modules for p in m.parameters()] for name, modules in model.blocks().items()}
+    trained = None                                # the block whose weights require gradients; None: all of them
+    model.requires_grad_(True)
     for index, frame in enumerate(frames):
         start = time.perf_counter()
         h0, w0 = frame.left.shape[:2]
         left, right = to_input(frame.left, cfg), to_input(frame.right, cfg)
         learn = every > 0 and session.frames_seen % every == 0
         mad = kind == "mad" and session.updates >= cfg.prior_frames   # from scratch, all blocks until the prior is off
-        block = choose_block(session) if learn and mad else None
-        for name, modules in model.blocks().items():   # autograd then computes what this update needs, no more
-            for p in (p for m in modules for p in m.parameters()):
-                p.requires_grad_(block in (None, name))
+        block = choose_block(session, list(blocks)) if learn and mad else None
+        if block != trained:   # autograd then computes what this update needs, no more
+            for name, params in blocks.items():
+                for p in params:
+                    p.requires_grad_(block in (None, name))
+            trained = block
         with torch.set_grad_enabled(learn):
             with torch.autocast(left.device.type, dtype=torch.bfloat16, enabled=cfg.amp):
                 out = model(left, right, max_disp=network_max_disp(cfg, w0))
@@ -156,7 +161,7 @@ def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
             status = _update(session, loss, value)
             session.updates += 1
         if mad:
-            reward_block(session, value, block)
+            reward_block(session, value, block, list(blocks))
             status = f"{status} {block}" if status == "updated" else status
         disp = to_resolution(out["disp_left"][0, 0].detach().cpu().numpy(), (h0, w0))
         disp_right = to_resolution(out["disp_right"][0, 0].detach().cpu().numpy(), (h0, w0))
@@ -165,10 +170,10 @@ def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
                           status, disp, disp_right)
 
 
-def choose_block(session: Session) -> str:
-    """MAD's choice of the block to update: a sample from the softmax of the blocks' scores, seeded by cfg.seed
-    and the frame count (so that a run, and a run continued from a checkpoint, are reproducible)."""
-    names = list(session.model.blocks())
+def choose_block(session: Session, names: list[str]) -> str:
+    """MAD's choice of the block to update (one of `names`): a sample from the softmax of the blocks' scores,
+    seeded by cfg.seed and the frame count (so that a run, and a run continued from a checkpoint, are
+    reproducible)."""
     mad = session.mad
     if mad["scores"] is None:
         mad["scores"] = [0.0] * len(names)
@@ -178,18 +183,18 @@ def choose_block(session: Session) -> str:
     return names[rng.choice(len(names), p=prob / prob.sum())]
 
 
-def reward_block(session: Session, loss: float, block: str) -> None:
+def reward_block(session: Session, loss: float, block: str, names: list[str]) -> None:
     """MADNet's reward (Tonioni et al. 2019, Alg. 1): how far this frame's loss is below the one that the last two
     frames' trend predicts (2 L[t-1] - L[t-2]) is credited to the block updated one frame before (its update is
-    what this frame's prediction is the first to show); all scores decay by 0.99. `block`: this frame's."""
+    what this frame's prediction is the first to show); all scores decay by 0.99. `block`: this frame's, chosen
+    by choose_block."""
     mad = session.mad
     if not math.isfinite(loss):
         mad["last"] = None
         return
     prev, prev2 = mad["losses"] if mad["losses"] else (loss, loss)
     gain = 2 * prev - prev2 - loss
-    names = list(session.model.blocks())
-    mad["scores"] = [0.99 * v for v in (mad["scores"] or [0.0] * len(names))]
+    mad["scores"] = [0.99 * v for v in mad["scores"]]
     if mad["last"] is not None:
         mad["scores"][names.index(mad["last"])] += 0.01 * gain
     mad["last"], mad["losses"] = block, (loss, prev)
