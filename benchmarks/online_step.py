@@ -4,16 +4,16 @@ the full step's time goes.
     python benchmarks/online_step.py --device cpu --sizes 128x256,256x512 --frames 12 --warmup 2
 
 Two Markdown tables. The first has a row per size and mode: "forward" (prediction only, no autograd), "full"
-(the paper's update of every weight, once the matching prior has faded out after Config.prior_frames updates:
-the steady state), "full+reference" (the same by the reference path, Config.fast off: the feature volume built
-and convolved, contiguous layout), "full+prior" (the first frames, while the prior is on: it costs a
-full-resolution warping-error volume), "mad" (one block per frame), "every:4", "none" (prediction and loss), and
-"full+amp" (bfloat16 autocast). Seconds are the mean over the timed frames (mad's and every:K's steps differ from
-frame to frame), FLOPs the mean over as many frames as a mode's cycle has. Each row runs in a fresh process, so
-that its peak memory is its own: torch's peak allocation on CUDA, on CPU the process's peak RSS above its RSS when
-the row starts (the peak reset there; the model, optimizer and frames count). The frames are random dots at the
-network size, D = width / 4 (64 at 128x256, 128 at 256x512). FLOPs are FlopCounterMode's (convolutions and
-matmuls; elementwise ops are not counted).
+(the paper's update of every weight, once the start-up aids, the matching prior and the coarse levels of the loss
+pyramid, have faded out after Config.prior_frames updates: the steady state), "full+reference" (the same by the
+reference path, Config.fast off: the feature volume built and convolved, contiguous layout), "full+prior" (the
+first frames, while the aids are on: the prior costs a full-resolution warping-error volume), "mad" (one block per
+frame), "every:4", "none" (prediction and loss), and "full+amp" (bfloat16 autocast). Seconds are the mean over the
+timed frames (mad's and every:K's steps differ from frame to frame), FLOPs the mean over as many frames as a mode's
+cycle has. Each row runs in a fresh process, so that its peak memory is its own: torch's peak allocation on CUDA, on
+CPU the process's peak RSS above its RSS when the row starts (the peak reset there; the model, optimizer and frames
+count). The frames are random dots at the network size, D = width / 4 (64 at 128x256, 128 at 256x512). FLOPs are
+FlopCounterMode's (convolutions and matmuls; elementwise ops are not counted).
 
 The second table splits the full step into its parts, each run alone on the tensors that a real step gives it:
 forward and backward seconds, GFLOP, the fraction of the measured matmul rate, and the MiB the part reads and
@@ -67,13 +67,11 @@ def sync(device: str) -> None:
 
 def mode_config(cfg: Config, mode: str) -> Config:
     """The config of a row: adapt from the mode's name; +amp: bfloat16 autocast; +reference: Config.fast off (the
-    same computation by the reference path); +prior: the matching prior on (else off, and mad past its warm-up of
-    full updates). The guard's spike test is off (its cost is not), so that no timed update is skipped."""
+    same computation by the reference path). The guard's spike test is off (its cost is not), so that no timed
+    update is skipped."""
     adapt, _, extra = mode.partition("+")
-    prior = extra == "prior"
     return cfg.replace(adapt="none" if adapt == "forward" else adapt, amp=extra == "amp", fast=extra != "reference",
-                       spike_factor=math.inf, matching_prior=cfg.matching_prior if prior else 0.0,
-                       prior_frames=cfg.prior_frames * prior)
+                       spike_factor=math.inf)
 
 
 def cycle(cfg: Config, session: Session) -> int:
@@ -88,6 +86,8 @@ def measure_row(cfg: Config, mode: str, frames: int, warmup: int, threads: int |
     cfg = mode_config(cfg, mode)
     rss_before = reset_peak_rss()
     session = Session.create(cfg)
+    if not mode.endswith("+prior"):   # the steady state: the start-up aids (matching prior, coarse loss levels) faded
+        session.updates = cfg.prior_frames
     d = network_max_disp(cfg, cfg.width)
     video = list(random_dot_frames(warmup + frames, height=cfg.height, width=cfg.width, disp=d // 2))
     if cfg.device.startswith("cuda"):
@@ -164,6 +164,7 @@ def breakdown(cfg: Config, *, warmup: int) -> list[tuple[str, float, float, floa
     """The full step's parts, each alone on the inputs that a real step (after `warmup` frames) gives it:
     (part, forward s, backward s, FLOP of forward + backward, MiB in+out, note)."""
     session = Session.create(cfg)
+    session.updates = cfg.prior_frames   # the steady state: the start-up aids faded
     d = network_max_disp(cfg, cfg.width)
     video = list(random_dot_frames(warmup + 1, height=cfg.height, width=cfg.width, disp=d // 2))
     list(run_online(session, video[:warmup]))
@@ -190,7 +191,6 @@ def breakdown(cfg: Config, *, warmup: int) -> list[tuple[str, float, float, floa
     for hook in hooks:
         hook.remove()
     (ref, other, levels), cost = captured["match_net"]
-    prior_off = cfg.replace(matching_prior=0)
     parts = [(names[k], modules[k], captured[k][0], [modules[k]], "") for k in names]
     parts.insert(2, ("volume + first 3D conv (fused)" if cfg.fast else "volume + first 3D conv (reference)",
                      lambda r, o: F.leaky_relu(volume_conv(r, o, levels, m.first, fused=cfg.fast), 0.1),
@@ -202,7 +202,7 @@ def breakdown(cfg: Config, *, warmup: int) -> list[tuple[str, float, float, floa
         ("upsampling (bilinear) + soft-argmin", lambda c: model.scale * soft_argmin(
             F.interpolate(c, size=left.shape[2:], mode="bilinear", align_corners=False)), (cost,), [], ""),
         ("loss (photometric + smoothness)", lambda dl, dr: self_supervised_loss(
-            left, right, {"disp_left": dl, "disp_right": dr}, prior_off)[0],
+            left, right, {"disp_left": dl, "disp_right": dr}, cfg, fade=0.0)[0],
          (out["disp_left"], out["disp_right"]), [], "both views"),
         ("matching prior (first frames only)", lambda c: matching_prior_term(
             c, left, right, temperature=cfg.prior_temperature, step=cfg.scale), (out["cost"],), [], ""),

@@ -76,7 +76,8 @@ def parser() -> argparse.ArgumentParser:
     data.add_argument("--gt-format", choices=("kitti", "png", "pfm", "npy"), help="default: from the extension")
     data.add_argument("--gt-scale", type=float, default=1.0, metavar="S",
                       help="png ground truth: disparity = value / scale (1)")
-    data.add_argument("--repeat", type=int, metavar="N", help="make a one-pair input an N-frame video")
+    data.add_argument("--repeat", type=int, metavar="N",
+                      help="each frame of the input N times in a row: a pair as an N-frame video (§5.3)")
     data.add_argument("--frames", type=int, metavar="N", help="stop after N frames (--source seasons: N per condition)")
     run = p.add_argument_group("run")
     run.add_argument("--preset", choices=sorted(PRESETS), default="cpu", help="the config to start from (cpu)")

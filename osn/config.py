@@ -26,10 +26,11 @@ class Config:
     lambda1: float = 0.8            # SSIM weight
     lambda2: float = 0.1            # L1 + gradient weight
     loss_scales: int = 4            # paper silent: photometric loss on an image pyramid of this many levels
+    loss_scales_kept: int = 2       # its levels that stay: the coarser ones fade out with the prior (prior_frames)
     lr_consistency: float = 0.0     # paper silent: weight of |d_L - warp(d_R)|, from the right-to-left volume; 0: off
     matching_prior: float = 0.1     # paper silent: weight of the cross-entropy to the warping-error distribution
     prior_temperature: float = 0.02 # its temperature, in units of the warping error (images in [0, 1])
-    prior_frames: int = 100         # the prior fades out linearly over this many updates (0: it never fades)
+    prior_frames: int = 100         # the start-up aids fade out linearly over this many updates (0: never)
     # online learning (§4.1, §5)
     adapt: str = "full"             # full (§4.1: all weights every frame), mad, every:K, none (osn.online)
     lr: float = 5e-4                # §5's constant 0.001 is lr / (1 - rms_momentum): the step along a steady gradient

@@ -126,15 +126,18 @@ def pyramid(t: torch.Tensor, levels: int) -> list[torch.Tensor]:
 
 
 def view_loss(image: torch.Tensor, other: torch.Tensor, disp: torch.Tensor, *, sign: int | torch.Tensor,
-              cfg: Config) -> torch.Tensor:
+              cfg: Config, fade: float = 1.0) -> torch.Tensor:
     """Data term of each view in the batch on an image pyramid (the disparity averaged and divided down with the
-    images), averaged over the batch."""
-    total = 0.0
+    images), averaged over the batch; the levels beyond cfg.loss_scales_kept weigh `fade`, the others 1."""
+    total, weights = 0.0, 0.0
     for k, (img, oth, d) in enumerate(zip(pyramid(image, cfg.loss_scales), pyramid(other, cfg.loss_scales),
                                           pyramid(disp, cfg.loss_scales))):
-        recon, inside = warp(oth, d / 2 ** k, sign=sign)
-        total = total + data_term(img, recon, inside, lambda1=cfg.lambda1, lambda2=cfg.lambda2)
-    return total / cfg.loss_scales
+        weight = 1.0 if k < cfg.loss_scales_kept else fade
+        if weight > 0:
+            recon, inside = warp(oth, d / 2 ** k, sign=sign)
+            total = total + weight * data_term(img, recon, inside, lambda1=cfg.lambda1, lambda2=cfg.lambda2)
+            weights += weight
+    return total / weights
 
 
 def left_right_consistency(disp_left: torch.Tensor, disp_right: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -144,14 +147,17 @@ def left_right_consistency(disp_left: torch.Tensor, disp_right: torch.Tensor) ->
     return diff * inside, ((diff < 1 + 0.05 * disp_left) * inside).detach()
 
 
-def self_supervised_loss(left: torch.Tensor, right: torch.Tensor, out: dict[str, torch.Tensor],
-                         cfg: Config) -> tuple[torch.Tensor, dict[str, float]]:
-    """Loss = L_data + mu L_reg over both views, plus the optional left-right and matching-prior terms."""
+def self_supervised_loss(left: torch.Tensor, right: torch.Tensor, out: dict[str, torch.Tensor], cfg: Config, *,
+                         fade: float = 1.0) -> tuple[torch.Tensor, dict[str, float]]:
+    """Loss = L_data + mu L_reg over both views, plus the optional left-right and matching-prior terms.
+
+    `fade` (1 at the first update, 0 once cfg.prior_frames updates are done; osn.online.fade) weighs the start-up
+    aids: the matching prior and the pyramid levels beyond cfg.loss_scales_kept."""
     dl, dr = out["disp_left"], out["disp_right"]
     b = left.shape[0]
     views, others, disps = torch.cat([left, right]), torch.cat([right, left]), torch.cat([dl, dr])  # one batch
     signs = torch.tensor([-1.0] * b + [1.0] * b, device=left.device).view(-1, 1, 1, 1)
-    data = view_loss(views, others, disps, sign=signs, cfg=cfg)
+    data = view_loss(views, others, disps, sign=signs, cfg=cfg, fade=fade)
     reg = smoothness_term(disps, views)
     loss = data + cfg.mu * reg
     parts = {"data": data, "reg": reg}
@@ -160,8 +166,8 @@ def self_supervised_loss(left: torch.Tensor, right: torch.Tensor, out: dict[str,
         lr_r, _ = left_right_consistency(dr.flip(3), dl.flip(3))
         parts["lr"] = (lr_l.mean() + lr_r.mean()) / 2
         loss = loss + cfg.lr_consistency * parts["lr"]
-    if cfg.matching_prior > 0:
+    if cfg.matching_prior * fade > 0:
         parts["prior"] = matching_prior_term(out["cost"], left, right, temperature=cfg.prior_temperature,
                                              step=cfg.scale)
-        loss = loss + cfg.matching_prior * parts["prior"]
+        loss = loss + cfg.matching_prior * fade * parts["prior"]
     return loss, {k: float(v.detach()) for k, v in parts.items()}

@@ -146,7 +146,7 @@ def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
         h0, w0 = frame.left.shape[:2]
         left, right = to_input(frame.left, cfg), to_input(frame.right, cfg)
         learn = every > 0 and session.frames_seen % every == 0
-        mad = kind == "mad" and session.updates >= cfg.prior_frames   # from scratch, all blocks until the prior is off
+        mad = kind == "mad" and session.updates >= cfg.prior_frames   # from scratch, all blocks until the aids are off
         block = choose_block(session, names) if learn and mad else None
         if block != trained:   # autograd then computes what this update needs, no more
             for name, params in blocks.items():
@@ -157,8 +157,7 @@ def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
             with torch.autocast(left.device.type, dtype=torch.bfloat16, enabled=cfg.amp):
                 out = model(left, right, max_disp=network_max_disp(cfg, w0))
             out = {k: v.float() for k, v in out.items()}
-            loss, parts = self_supervised_loss(left, right, out, cfg.replace(
-                matching_prior=prior_weight(cfg, session.updates) if learn else 0.0))
+            loss, parts = self_supervised_loss(left, right, out, cfg, fade=fade(cfg, session.updates) if learn else 0.0)
         value = float(loss.detach())
         status = "predicted"
         if learn:
@@ -204,14 +203,15 @@ def reward_block(session: Session, loss: float, block: str, names: list[str]) ->
     mad["last"], mad["losses"] = block, (loss, prev)
 
 
-def prior_weight(cfg: Config, updates: int) -> float:
-    """The matching prior's weight at this update (the count of updates before it). It is a crutch for the start
-    from random weights (see osn.loss.matching_prior_term); kept on, it holds the net near a 5x5 block matcher's
-    answer (measured on Motorcycle at 256x384: bad-1px 40% at 200 frames with it, 33% with it switched off after
-    100)."""
+def fade(cfg: Config, updates: int) -> float:
+    """The weight of the start-up aids at this update (the count of updates before it): 1 at the first, 0 from
+    cfg.prior_frames on (1 for ever if it is 0). The aids are the matching prior (osn.loss.matching_prior_term) and
+    the coarse levels of the loss pyramid; they get a net from random weights off the ground, and kept on they
+    hold it back (measured on Motorcycle at 256x384: bad-1px 40 % at 200 frames with the prior kept, 33 % with it
+    switched off after 100; and see Config.loss_scales_kept)."""
     if cfg.prior_frames <= 0:
-        return cfg.matching_prior
-    return cfg.matching_prior * max(0.0, 1 - updates / cfg.prior_frames)
+        return 1.0
+    return max(0.0, 1 - updates / cfg.prior_frames)
 
 
 def remember_good(session: Session) -> None:

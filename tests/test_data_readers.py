@@ -1,4 +1,6 @@
 """Dataset readers, on tiny files written here in each dataset's layout and on the real samples in ../shared/data."""
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
@@ -92,13 +94,13 @@ def test_csv_list_resolves_paths_against_its_folder(tmp_path):
         csv_list(tmp_path / "gone.csv")
 
 
-def test_repeat_turns_a_pair_into_a_video():
+def test_repeat_turns_a_pair_into_a_video_and_pairs_into_one_video():
     pair = Frame(left=np.zeros((2, 2, 3), np.float32), right=np.zeros((2, 2, 3), np.float32), name="Aloe")
     video = repeat(pair, 3)
     assert [f.name for f in video] == ["Aloe_0000", "Aloe_0001", "Aloe_0002"] and video[1].left is pair.left
     assert len(repeat(repeat(pair, 1), 4)) == 4
-    with pytest.raises(DataError, match="expected one frame"):
-        repeat(video, 2)
+    two = repeat(iter([pair, dataclasses.replace(pair, name="Dolls")]), 2)
+    assert [f.name for f in two] == ["Aloe_0000", "Aloe_0001", "Dolls_0000", "Dolls_0001"]
 
 
 # KITTI
@@ -348,6 +350,8 @@ def test_open_source_parses_every_reader_spec(tmp_path):
     assert len(open_source(f"kitti_raw:{SHARED_DATA}/kitti_raw/2011_09_26", frames=5)) == 5
     assert len(open_source(f"kitti_odometry:{SHARED_DATA}/kitti_odometry/sequences/00")) == 2
     assert len(open_source(f"middlebury:{SHARED_DATA}/middlebury/2005")) == 5
+    both = open_source(f"middlebury:{SHARED_DATA}/middlebury/2006,{SHARED_DATA}/middlebury/2003", frames=3)
+    assert [f.name for f in both] == ["Plastic", "Rocks1", "Cones"]   # one path after the other, each sorted
     assert len(open_source(f"sceneflow:{SHARED_DATA}/sceneflow", frames=1)) == 1
     left = SHARED_DATA / "kitti_odometry/sequences/00/image_2"
     assert len(open_source(f"folder:{left},{left.parent / 'image_3'}")) == 2
@@ -363,5 +367,7 @@ def test_open_source_specs_and_errors(tmp_path):
         open_source("kitti")
     with pytest.raises(DataError, match="nowhere: no such file or folder.*valid: random_dot"):
         open_source(f"middlebury:{tmp_path / 'nowhere'}")
+    with pytest.raises(DataError, match="nowhere: no such file or folder"):
+        open_source(f"middlebury:{tmp_path},{tmp_path / 'nowhere'}")
     with pytest.raises(DataError, match="folder needs <left>,<right>"):
         open_source(f"folder:{tmp_path}")

@@ -86,3 +86,13 @@ def test_matching_cost_equals_its_definition_pixel_by_pixel():
         raw[x + 1:, :, x] = raw[: x + 1, :, x].mean(0)
     pooled = torch.nn.functional.avg_pool2d(torch.from_numpy(raw)[None], 5, 1, 2, count_include_pad=False)[0]
     assert torch.allclose(matching_cost(left, right, levels)[0].double(), pooled, atol=1e-6)
+
+
+def test_faded_pyramid_keeps_only_its_fine_levels():
+    left, right = shifted_pair(d=5)
+    disp = torch.rand(1, 1, 24, 48) * 8
+    cfg = Config(loss_scales=3, loss_scales_kept=1)
+    full, faded = (float(view_loss(left, right, disp, sign=-1, cfg=cfg, fade=f)) for f in (1.0, 0.0))
+    assert full == pytest.approx(float(view_loss(left, right, disp, sign=-1, cfg=cfg.replace(loss_scales_kept=3))))
+    assert faded == pytest.approx(float(view_loss(left, right, disp, sign=-1, cfg=cfg.replace(loss_scales=1))))
+    assert faded != pytest.approx(full)

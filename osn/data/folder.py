@@ -86,11 +86,14 @@ def csv_list(path, *, gt_format: str | None = None, gt_scale: float = 1.0, focal
                  gt_scale=gt_scale, focal=focal, baseline=baseline, where=str(path))
 
 
-def repeat(pair, n: int) -> FrameSequence:
-    """A Frame (or a one-frame sequence) n times, as the paper turns a Middlebury pair into a video (§5.3)."""
-    if not isinstance(pair, Frame):
-        frames = list(pair)
-        if len(frames) != 1:
-            raise DataError(f"repeat: expected one frame, the source has {len(frames)}")
-        pair = frames[0]
-    return FrameSequence(n, lambda i: dataclasses.replace(pair, name=f"{pair.name}_{i:04d}"))
+def repeat(frames, n: int) -> FrameSequence:
+    """Each frame (a Frame, or a sequence of them) n times in a row: the paper turns a Middlebury pair into a video
+    (§5.3); several pairs give one video of n frames of each."""
+    frames = [frames] if isinstance(frames, Frame) else frames
+    frames = frames if isinstance(frames, (list, FrameSequence)) else list(frames)
+
+    def load(i: int) -> Frame:
+        frame = frames[i // n]
+        return dataclasses.replace(frame, name=f"{frame.name}_{i % n:04d}")
+
+    return FrameSequence(n * len(frames), load)

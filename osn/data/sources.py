@@ -5,7 +5,7 @@ from itertools import islice
 from pathlib import Path
 
 from .folder import csv_list, folder, repeat
-from .frame import FrameSequence
+from .frame import FrameSequence, concat
 from .io import DataError
 from .kitti import kitti_odometry, kitti_raw, kitti_stereo
 from .middlebury import middlebury, motorcycle
@@ -37,10 +37,12 @@ def open_source(spec: str, *, frames: int | None = None, height: int | None = No
         return SYNTHETIC[name](frames=frames or 100, **size)
     if name == "motorcycle" and not arg:
         return repeat(motorcycle(), frames or 1)
-    if name in READERS and arg:
-        if not Path(arg).exists():
-            raise DataError(f"{arg}: no such file or folder (source {spec!r}; valid: {', '.join(SPECS)})")
-        return _head(READERS[name](arg), frames)
+    if name in READERS and arg:   # several paths, comma-separated: one after another
+        for path in arg.split(","):
+            if not Path(path).exists():
+                raise DataError(f"{path}: no such file or folder (source {spec!r}; valid: {', '.join(SPECS)})")
+        sequences = [READERS[name](path) for path in arg.split(",")]
+        return _head(sequences[0] if len(sequences) == 1 else concat(sequences), frames)
     if name == "folder" and arg:
         paths = arg.split(",")
         if len(paths) not in (2, 3):
