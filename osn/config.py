@@ -45,6 +45,8 @@ class Config:
         self.schedule()  # a bad adapt fails here, where the config is made
         if self.upsample not in ("convex", "bilinear"):
             raise ValueError(f"upsample {self.upsample!r}: expected convex or bilinear")
+        if self.loss_scales_kept < 1:
+            raise ValueError(f"loss_scales_kept {self.loss_scales_kept}: at least 1 level stays")
 
     def schedule(self) -> tuple[str, int]:
         """adapt as (kind, K): ("full", 1), ("mad", 1), ("every", K) or ("none", 0); K: update every K-th frame."""

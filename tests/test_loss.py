@@ -96,3 +96,5 @@ def test_faded_pyramid_keeps_only_its_fine_levels():
     assert full == pytest.approx(float(view_loss(left, right, disp, sign=-1, cfg=cfg.replace(loss_scales_kept=3))))
     assert faded == pytest.approx(float(view_loss(left, right, disp, sign=-1, cfg=cfg.replace(loss_scales=1))))
     assert faded != pytest.approx(full)
+    with pytest.raises(ValueError, match="at least 1 level"):
+        Config(loss_scales_kept=0)
