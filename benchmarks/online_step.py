@@ -143,14 +143,15 @@ def peak_rss() -> int:
         return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
 
-def timed(fn, device: str, repeats: int = 3) -> float:
-    """Best of `repeats` calls of fn after one warm-up."""
-    fn()
+def timed(fn, device: str, repeats: int = 3, setup=tuple) -> float:
+    """Best of `repeats` calls of fn(*setup()) after one warm-up; setup runs outside the timer."""
+    fn(*setup())
     best = float("inf")
     for _ in range(repeats):
+        args = setup()
         sync(device)
         start = time.perf_counter()
-        fn()
+        fn(*args)
         sync(device)
         best = min(best, time.perf_counter() - start)
     return best
@@ -215,11 +216,11 @@ def breakdown(cfg: Config, *, warmup: int) -> list[tuple[str, float, float, floa
         y = call()
         grad = torch.randn_like(y) if y.dim() else torch.ones_like(y)
         forward = timed(call, dev)
-        total = timed(lambda: call().backward(grad), dev)
+        backward = timed(lambda y: y.backward(grad), dev, setup=lambda: (call(),))   # the graph made untimed
         with FlopCounterMode(display=False) as counter:
             call().backward(grad)
         params = [p for mod in weights for p in mod.parameters()]
-        rows.append((name, forward, total - forward, counter.get_total_flops(), mib(*leaves, y, *params), note))
+        rows.append((name, forward, backward, counter.get_total_flops(), mib(*leaves, y, *params), note))
     opt = session.optimizer
     rows.append(("RMSProp step + guard's copy", timed(lambda: (remember_good(session), opt.step()), dev), 0.0, 0.0,
                  4 * mib(*model.parameters()), "weights, mean squares, gradients, copy"))
