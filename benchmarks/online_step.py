@@ -74,6 +74,12 @@ def mode_config(cfg: Config, mode: str) -> Config:
                        spike_factor=math.inf)
 
 
+def steady(session: Session) -> Session:
+    """The session as after its start: the start-up aids (matching prior, coarse loss levels) faded out."""
+    session.updates = session.cfg.prior_frames
+    return session
+
+
 def cycle(cfg: Config, session: Session) -> int:
     kind, every = cfg.schedule()
     return len(session.model.blocks()) if kind == "mad" else max(every, 1)
@@ -86,8 +92,8 @@ def measure_row(cfg: Config, mode: str, frames: int, warmup: int, threads: int |
     cfg = mode_config(cfg, mode)
     rss_before = reset_peak_rss()
     session = Session.create(cfg)
-    if not mode.endswith("+prior"):   # the steady state: the start-up aids (matching prior, coarse loss levels) faded
-        session.updates = cfg.prior_frames
+    if not mode.endswith("+prior"):
+        steady(session)
     d = network_max_disp(cfg, cfg.width)
     video = list(random_dot_frames(warmup + frames, height=cfg.height, width=cfg.width, disp=d // 2))
     if cfg.device.startswith("cuda"):
@@ -164,8 +170,7 @@ def mib(*tensors) -> float:
 def breakdown(cfg: Config, *, warmup: int) -> list[tuple[str, float, float, float, float, str]]:
     """The full step's parts, each alone on the inputs that a real step (after `warmup` frames) gives it:
     (part, forward s, backward s, FLOP of forward + backward, MiB in+out, note)."""
-    session = Session.create(cfg)
-    session.updates = cfg.prior_frames   # the steady state: the start-up aids faded
+    session = steady(Session.create(cfg))
     d = network_max_disp(cfg, cfg.width)
     video = list(random_dot_frames(warmup + 1, height=cfg.height, width=cfg.width, disp=d // 2))
     list(run_online(session, video[:warmup]))

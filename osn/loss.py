@@ -129,14 +129,13 @@ def view_loss(image: torch.Tensor, other: torch.Tensor, disp: torch.Tensor, *, s
               cfg: Config, fade: float = 1.0) -> torch.Tensor:
     """Data term of each view in the batch on an image pyramid (the disparity averaged and divided down with the
     images), averaged over the batch; the levels beyond cfg.loss_scales_kept weigh `fade`, the others 1."""
+    levels = cfg.loss_scales if fade > 0 else min(cfg.loss_scales, cfg.loss_scales_kept)   # faded ones not made
     total, weights = 0.0, 0.0
-    for k, (img, oth, d) in enumerate(zip(pyramid(image, cfg.loss_scales), pyramid(other, cfg.loss_scales),
-                                          pyramid(disp, cfg.loss_scales))):
+    for k, (img, oth, d) in enumerate(zip(pyramid(image, levels), pyramid(other, levels), pyramid(disp, levels))):
         weight = 1.0 if k < cfg.loss_scales_kept else fade
-        if weight > 0:
-            recon, inside = warp(oth, d / 2 ** k, sign=sign)
-            total = total + weight * data_term(img, recon, inside, lambda1=cfg.lambda1, lambda2=cfg.lambda2)
-            weights += weight
+        recon, inside = warp(oth, d / 2 ** k, sign=sign)
+        total = total + weight * data_term(img, recon, inside, lambda1=cfg.lambda1, lambda2=cfg.lambda2)
+        weights += weight
     return total / weights
 
 

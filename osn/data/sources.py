@@ -38,10 +38,11 @@ def open_source(spec: str, *, frames: int | None = None, height: int | None = No
     if name == "motorcycle" and not arg:
         return repeat(motorcycle(), frames or 1)
     if name in READERS and arg:   # several paths, comma-separated: one after another
-        for path in arg.split(","):
+        paths = arg.split(",")
+        for path in paths:
             if not Path(path).exists():
                 raise DataError(f"{path}: no such file or folder (source {spec!r}; valid: {', '.join(SPECS)})")
-        sequences = [READERS[name](path) for path in arg.split(",")]
+        sequences = [READERS[name](path) for path in paths]
         return _head(sequences[0] if len(sequences) == 1 else concat(sequences), frames)
     if name == "folder" and arg:
         paths = arg.split(",")
