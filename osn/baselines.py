@@ -11,24 +11,8 @@ import numpy as np
 from .config import Config
 from .data import resize_frame
 from .metrics import frame_metrics, to_resolution
+from .occlusion import fill_holes
 from .online import FrameResult, network_max_disp
-
-
-def fill_holes(disp: np.ndarray) -> np.ndarray:
-    """Fill invalid (<= 0 or non-finite) pixels along each row with the smaller of the nearest valid neighbours
-    on either side, as the KITTI devkit's interpolateBackground does."""
-    out = disp.astype(np.float32).copy()
-    valid = np.isfinite(out) & (out > 0)
-    h, w = out.shape
-    idx = np.where(valid, np.arange(w)[None, :], -1)
-    left_idx = np.maximum.accumulate(idx, axis=1)                                 # last valid at or before x
-    right_idx = np.flip(np.minimum.accumulate(np.flip(np.where(valid, np.arange(w)[None], w), 1), axis=1), 1)
-    rows = np.arange(h)[:, None]
-    left_val = np.where(left_idx >= 0, out[rows, left_idx.clip(0)], np.inf)
-    right_val = np.where(right_idx < w, out[rows, right_idx.clip(max=w - 1)], np.inf)
-    fill = np.minimum(left_val, right_val)
-    fill[~np.isfinite(fill)] = 0.0
-    return np.where(valid, out, fill).astype(np.float32)
 
 
 def sgbm(left: np.ndarray, right: np.ndarray, *, max_disp: int, block: int = 5) -> np.ndarray:

@@ -21,6 +21,7 @@ class Config:
     upsample: str = "convex"        # paper silent: the cost volume to H x W, learned (ConvexUpsampler) or "bilinear"
     fast: bool = True               # the same computation, faster (osn.volume.volume_conv); False: the reference
     amp: bool = False               # the network in bfloat16 (autocast, CPU or CUDA), the loss in float32
+    fill_occlusions: bool = False   # paper silent: pixels failing the left-right check filled from the background
     # loss (§4.2)
     mu: float = 0.05                # weight of the regularization term
     lambda1: float = 0.8            # SSIM weight

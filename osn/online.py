@@ -23,6 +23,7 @@ from .config import Config
 from .loss import self_supervised_loss
 from .metrics import frame_metrics, to_resolution
 from .network import OpenStereoNet
+from .occlusion import fill_occlusions
 
 
 @dataclass
@@ -108,7 +109,7 @@ class FrameResult:
     metrics: dict[str, float]
     seconds: float
     status: str                 # "updated", "updated <block>" (mad), "predicted", "skipped: ...", "restored: ..."
-    disp: np.ndarray            # (H, W) float32 left disparity at the frame's own resolution, px
+    disp: np.ndarray            # (H, W) float32 left disparity at the frame's own resolution, px (cfg.fill_occlusions)
     disp_right: np.ndarray
 
 
@@ -166,8 +167,10 @@ def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
         if mad:
             reward_block(session, value, block, names)
             status = f"{status} {block}" if status == "updated" else status
-        disp = to_resolution(out["disp_left"][0, 0].detach().cpu().numpy(), (h0, w0))
-        disp_right = to_resolution(out["disp_right"][0, 0].detach().cpu().numpy(), (h0, w0))
+        disp, disp_right = (out[k][0, 0].detach().cpu().numpy() for k in ("disp_left", "disp_right"))
+        if cfg.fill_occlusions:
+            disp = fill_occlusions(disp, disp_right)
+        disp, disp_right = to_resolution(disp, (h0, w0)), to_resolution(disp_right, (h0, w0))
         session.frames_seen += 1
         yield FrameResult(index, frame.name, value, parts, frame_metrics(disp, frame), time.perf_counter() - start,
                           status, disp, disp_right)
