@@ -42,8 +42,7 @@ def open_source(spec: str, *, frames: int | None = None, height: int | None = No
         for path in paths:
             if not Path(path).exists():
                 raise DataError(f"{path}: no such file or folder (source {spec!r}; valid: {', '.join(SPECS)})")
-        sequences = [READERS[name](path) for path in paths]
-        return _head(sequences[0] if len(sequences) == 1 else concat(sequences), frames)
+        return _head(concat(READERS[name](path) for path in paths), frames)
     if name == "folder" and arg:
         paths = arg.split(",")
         if len(paths) not in (2, 3):
