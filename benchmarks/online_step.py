@@ -203,7 +203,8 @@ def breakdown(cfg: Config, *, warmup: int) -> list[tuple[str, float, float, floa
                      (ref, other), [m.first],
                      f"the reference's feature volumes: {2 * ref.numel() * levels * 2 * 4 / 2 ** 20:.0f} MiB"))
     parts += [
-        ("upsampling (convex) + soft-argmin", lambda c, f, im: model.scale * soft_argmin(model.upsampler(c, f, im)),
+        (f"upsampling (convex{', guided' if model.upsampler.guide else ''}) + soft-argmin",
+         lambda c, f, im, oth: model.scale * soft_argmin(model.upsampler(c, f, im, oth)),
          captured["upsampler"][0], [model.upsampler], "") if convex else
         ("upsampling (bilinear) + soft-argmin", lambda c: model.scale * soft_argmin(
             F.interpolate(c, size=left.shape[2:], mode="bilinear", align_corners=False)), (cost,), [], ""),

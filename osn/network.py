@@ -8,6 +8,7 @@ from torch import nn
 from .clstm import recurrent
 from .config import Config
 from .features import FeatureNet
+from .loss import warp
 from .matchnet import MatchNet
 from .volume import soft_argmin
 
@@ -26,11 +27,17 @@ class ConvexUpsampler(nn.Module):
     coarse cells around it (RAFT's upsampler, Teed and Deng 2020), the weights predicted from the coarse features
     and the s x s pixels of the image in each cell. It starts as bilinear upsampling and can learn to take a pixel's
     cost from the cells on its own side of an edge, which a fixed interpolation cannot: that is what keeps the
-    foreground from fattening into the background by up to a cell (s px) at every depth edge."""
+    foreground from fattening into the background by up to a cell (s px) at every depth edge.
 
-    def __init__(self, features: int, scale: int, hidden: int = 64):
+    `guide` > 0 also lowers each cell's logit at a pixel by guide x the warping error there of that cell's own
+    disparity (neighbour_errors): a pixel near an edge takes its cost from the cell whose disparity matches it. The
+    image says where an edge may be; the warping error says on which side a pixel is, also where the image shows
+    no edge (random dots). No weights: the term is computed, not learned, and needs no gradient."""
+
+    def __init__(self, features: int, scale: int, hidden: int = 64, guide: float = 0.0):
         super().__init__()
         self.s = scale
+        self.guide = guide
         self.net = nn.Sequential(nn.Conv2d(features + 3 * scale * scale, hidden, 3, padding=1),
                                  nn.LeakyReLU(0.1, inplace=True), nn.Conv2d(hidden, 9 * scale * scale, 1))
         last = self.net[2]
@@ -38,15 +45,36 @@ class ConvexUpsampler(nn.Module):
         with torch.no_grad():
             last.bias.copy_(bilinear_logits(scale))
 
-    def forward(self, cost: torch.Tensor, feats: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
-        # cost (B, L, h, w), feats (B, F, h, w), image (B, 3, h*s, w*s) -> (B, L, h*s, w*s)
+    def forward(self, cost: torch.Tensor, feats: torch.Tensor, image: torch.Tensor,
+                other: torch.Tensor) -> torch.Tensor:
+        # cost (B, L, h, w), feats (B, F, h, w), image and other view (B, 3, h*s, w*s) -> (B, L, h*s, w*s)
         b, levels, h, w = cost.shape
         s = self.s
-        logits = self.net(torch.cat([feats, F.pixel_unshuffle(image, s)], 1))
-        weights = torch.softmax(logits.view(b, 9, s * s, h, w), dim=1)
+        logits = self.net(torch.cat([feats, F.pixel_unshuffle(image, s)], 1)).view(b, 9, s * s, h, w)
+        if self.guide > 0:
+            logits = logits - self.guide * neighbour_errors(cost, image, other)
+        weights = torch.softmax(logits, dim=1)
         around = F.unfold(F.pad(cost, (1, 1, 1, 1), mode="replicate"), 3).view(b, levels, 9, h, w)
         up = torch.einsum("bknhw,blkhw->blnhw", weights, around)                 # (B, L, s*s, h, w)
         return F.pixel_shuffle(up.reshape(b, levels * s * s, h, w), s)
+
+
+@torch.no_grad()
+def neighbour_errors(cost: torch.Tensor, image: torch.Tensor, other: torch.Tensor) -> torch.Tensor:
+    """(B, 9, s*s, h, w): at each full-resolution pixel x, the warping error of the disparity d of each of the 3x3
+    coarse cells around its own, in the order of ConvexUpsampler.forward: |g(y) - g'(y - d)| averaged over the
+    3x3 pixels y around x, g and g' the grey levels of image and other. cost (B, L, h, w), level k at disparity
+    s * k; image, other (B, 3, h*s, w*s). The window's pixels are stacked as channels and warped together, so
+    that all of them are scored with x's candidates, also where the window reaches into the next cell."""
+    b, _, h, w = cost.shape
+    s = image.shape[2] // h
+    disp = s * soft_argmin(cost.float())                                          # (B, 1, h, w) in px
+    cells = F.unfold(F.pad(disp, (1, 1, 1, 1), mode="replicate"), 3).view(b * 9, 1, h, w)
+    windows = [F.unfold(F.pad(t.float().mean(1, keepdim=True), (1, 1, 1, 1), mode="replicate"), 3)
+               .view(b, 9, h * s, w * s) for t in (image, other)]               # (B, 3x3 window, H, W)
+    recon, _ = warp(windows[1].repeat_interleave(9, 0), F.interpolate(cells, scale_factor=s), sign=-1)
+    err = (recon.view(b, 9, 9, h * s, w * s) - windows[0].unsqueeze(1)).abs().mean(2)    # (B, 9 cells, H, W)
+    return F.pixel_unshuffle(err, s).view(b, 9, s * s, h, w).to(cost.dtype)
 
 
 def init_weights(m: nn.Module) -> None:
@@ -65,8 +93,8 @@ class OpenStereoNet(nn.Module):
     """Predicts left and right disparity for one stereo frame; the two cLSTMs carry memory between calls.
 
     Where the paper is silent: features and volumes are at 1/`scale` resolution, and the cost volume is upsampled
-    (ConvexUpsampler, or bilinear) to the input's H x W before soft-argmin over its own levels, 0, s, 2s, ...
-    (StereoNet's choice).
+    (ConvexUpsampler, guided by the warping error, or bilinear) to the input's H x W before soft-argmin over its
+    own levels, 0, s, 2s, ... (StereoNet's choice).
     Upsampling it along d too (to D+1 levels, PSMNet's choice) cost 4x the memory and, on Motorcycle at 256x384,
     learned no better (bad-1px after 300 frames 36 % against 32 %). Both volumes go through one Match-Net (shared
     weights) as a batch of two, the right-to-left one mirrored so that it has the same orientation as the
@@ -81,7 +109,8 @@ class OpenStereoNet(nn.Module):
         self.feature_lstm = recurrent(cfg.features, lstm=cfg.lstm, kernel=cfg.lstm_kernel, dims=2)
         self.match_net = MatchNet(features=cfg.features, channels=cfg.match_channels, lstm=cfg.lstm,
                                   lstm_kernel=cfg.lstm_kernel)
-        self.upsampler = ConvexUpsampler(cfg.features, cfg.scale) if cfg.upsample == "convex" else None
+        self.upsampler = (ConvexUpsampler(cfg.features, cfg.scale, guide=cfg.upsample_guide)
+                          if cfg.upsample == "convex" else None)
         self.apply(init_weights)
 
     def blocks(self) -> dict[str, list[nn.Module]]:
@@ -115,6 +144,7 @@ class OpenStereoNet(nn.Module):
         if self.upsampler is None:
             cost = F.interpolate(cost, size=(h, w), mode="bilinear", align_corners=False)  # (2B, D/s+1, H, W)
         else:
-            cost = self.upsampler(cost, torch.cat([fl, fr.flip(3)]), torch.cat([left, right.flip(3)]))
+            cost = self.upsampler(cost, torch.cat([fl, fr.flip(3)]), torch.cat([left, right.flip(3)]),
+                                  torch.cat([right, left.flip(3)]))
         disp = s * soft_argmin(cost)                                             # level k is disparity s * k
         return {"disp_left": disp[:b], "disp_right": disp[b:].flip(3), "cost": cost[:b]}

@@ -108,9 +108,35 @@ def test_convex_upsampler_starts_as_bilinear_and_keeps_a_constant_cost():
     up.apply(init_weights)
     cost, feats, image = torch.randn(2, 5, 6, 7), torch.randn(2, 8, 6, 7), torch.rand(2, 3, 24, 28)
     bilinear = F.interpolate(cost, size=(24, 28), mode="bilinear", align_corners=False)
-    assert (up(cost, feats, image) - bilinear).abs().max() < 0.01 * cost.abs().max()   # the 1e-3 weight floor
+    assert (up(cost, feats, image, image) - bilinear).abs().max() < 0.01 * cost.abs().max()   # the 1e-3 weight floor
     with torch.no_grad():
         up.net[2].weight.normal_()               # any weights: each pixel's is a convex combination of its cells
-    out = up(cost, feats, image)
-    assert torch.allclose(up(torch.full_like(cost, 3.0), feats, image), torch.full_like(out, 3.0), atol=1e-5)
+    out = up(cost, feats, image, image)
+    assert torch.allclose(up(torch.full_like(cost, 3.0), feats, image, image), torch.full_like(out, 3.0), atol=1e-5)
     assert torch.all(out <= F.max_pool2d(cost, 3, 1, 1).repeat_interleave(4, 2).repeat_interleave(4, 3) + 1e-5)
+
+
+def test_guided_upsampler_takes_an_edge_pixel_cost_from_the_cell_that_matches_it():
+    """A vertical depth edge at x = 27, inside a 4-px cell: the cell of x = 24..27 is mostly the left surface's
+    (disparity 12), so bilinear upsampling gives pixel 27, which is the right surface's (4), the left one's, or near
+    it. With the guide on, the pixel takes its cost from the cell to its right, whose disparity matches it;
+    away from the edge, where every cell around a pixel has the same disparity, the guide changes nothing."""
+    from osn.network import ConvexUpsampler, init_weights
+    torch.manual_seed(0)
+    s, h, w, edge, near, far = 4, 6, 16, 27, 12, 4
+    image = torch.rand(1, 3, h * s, w * s)
+    other = torch.zeros_like(image)                       # other(x - d(x)) = image(x) on each surface
+    x = torch.arange(w * s)
+    for d, cols in ((far, x >= edge), (near, x < edge)):  # the near surface last: it occludes
+        other[..., (x[cols] - d).clamp_min(0)] = image[..., x[cols]]
+    cell_disp = torch.where(torch.arange(w) * s + s / 2 < edge, near, far)            # each cell's majority
+    cost = 10 * (torch.arange(5).view(1, -1, 1, 1) - cell_disp.view(1, 1, 1, -1) / s).abs().expand(1, 5, h, w)
+    disps = {}
+    for guide in (0.0, 20.0):
+        up = ConvexUpsampler(8, s, guide=guide)
+        up.apply(init_weights)
+        disps[guide] = s * soft_argmin(up(cost, torch.randn(1, 8, h, w), image, other))[0, 0, 1:-1]
+    assert (disps[20.0][:, edge] - far).abs().median() < 0.5
+    assert (disps[0.0][:, edge] - far).abs().median() > 2
+    interior = torch.cat([torch.arange(16, 22), torch.arange(36, 44)])
+    assert torch.allclose(disps[20.0][:, interior], disps[0.0][:, interior], atol=1e-4)

@@ -148,8 +148,8 @@ def test_a_broken_frame_is_skipped_and_repeated_failures_restore_the_last_good_w
 
 def test_learning_happens_on_a_random_dot_video():
     """From random weights, 120 frames of a 64x128 random-dot video (10-20 s of CPU). Scored on the non-occluded
-    pixels, the ones the photometric loss can learn (measured 2026-12-13 with the learned upsampler and momentum:
-    EPE 6.1 px over the first 5 frames, 0.90 px over the last 10; 1.61 px over all pixels)."""
+    pixels, the ones the photometric loss can learn (measured 2026-12-14 with the upsampler's guide: EPE 6.0 px over
+    the first 5 frames, 0.98 px over the last 10; 1.64 px over all pixels)."""
     torch.set_num_threads(2)
     cfg = Config(height=64, width=128, max_disp=24)
     epe = [r.metrics["epe_noc"] for r in run_online(Session.create(cfg), random_dot(frames=120, height=64, width=128,
