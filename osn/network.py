@@ -32,7 +32,8 @@ class ConvexUpsampler(nn.Module):
     `guide` > 0 also lowers each cell's logit at a pixel by guide x the warping error there of that cell's own
     disparity (neighbour_errors): a pixel near an edge takes its cost from the cell whose disparity matches it. The
     image says where an edge may be; the warping error says on which side a pixel is, also where the image shows
-    no edge (random dots). No weights: the term is computed, not learned, and needs no gradient."""
+    no edge. It can only choose among the cells' disparities: it does not help a net that predicts one disparity
+    everywhere (README: random dots). No weights: the term is computed, not learned, and needs no gradient."""
 
     def __init__(self, features: int, scale: int, hidden: int = 64, guide: float = 0.0):
         super().__init__()
@@ -69,11 +70,12 @@ def neighbour_errors(cost: torch.Tensor, image: torch.Tensor, other: torch.Tenso
     b, _, h, w = cost.shape
     s = image.shape[2] // h
     disp = s * soft_argmin(cost.float())                                          # (B, 1, h, w) in px
-    cells = F.unfold(F.pad(disp, (1, 1, 1, 1), mode="replicate"), 3).view(b * 9, 1, h, w)
+    cells = F.unfold(F.pad(disp, (1, 1, 1, 1), mode="replicate"), 3).view(b, 9, h, w)
     windows = [F.unfold(F.pad(t.float().mean(1, keepdim=True), (1, 1, 1, 1), mode="replicate"), 3)
                .view(b, 9, h * s, w * s) for t in (image, other)]               # (B, 3x3 window, H, W)
-    recon, _ = warp(windows[1].repeat_interleave(9, 0), F.interpolate(cells, scale_factor=s), sign=-1)
-    err = (recon.view(b, 9, 9, h * s, w * s) - windows[0].unsqueeze(1)).abs().mean(2)    # (B, 9 cells, H, W)
+    recon, _ = warp(windows[1], F.interpolate(cells, scale_factor=s), sign=-1)  # all nine cells in one sampling
+    recon = recon.view(b, 9, 9, h * s, w * s).transpose(1, 2)                   # (B, cell, window, H, W)
+    err = (recon - windows[0].unsqueeze(1)).abs().mean(2)                        # (B, 9 cells, H, W)
     return F.pixel_unshuffle(err, s).view(b, 9, s * s, h, w).to(cost.dtype)
 
 
