@@ -20,6 +20,7 @@ class Config:
     lstm_kernel: int = 3            # §3.5: "very small kernels for the cLSTM (e.g. 3x3)"
     upsample: str = "convex"        # paper silent: the cost volume to H x W, learned (ConvexUpsampler) or "bilinear"
     upsample_guide: float = 20.0    # paper silent: convex upsampling's cell logits minus this x their warping error; 0: off
+    argmin_radius: int = 0          # paper silent: soft-argmin over the levels this near the likeliest; 0: all (§3.4)
     fast: bool = True               # the same computation, faster (osn.volume.volume_conv); False: the reference
     amp: bool = False               # the network in bfloat16 (autocast, CPU or CUDA), the loss in float32
     fill_occlusions: bool = False   # paper silent: pixels failing the left-right check filled from the background

@@ -35,10 +35,10 @@ class ConvexUpsampler(nn.Module):
     no edge. It can only choose among the cells' disparities: it does not help a net that predicts one disparity
     everywhere (README: random dots). No weights: the term is computed, not learned, and needs no gradient."""
 
-    def __init__(self, features: int, scale: int, hidden: int = 64, guide: float = 0.0):
+    def __init__(self, features: int, scale: int, hidden: int = 64, guide: float = 0.0, radius: int = 0):
         super().__init__()
         self.s = scale
-        self.guide = guide
+        self.guide, self.radius = guide, radius   # radius: of the soft-argmin that gives each cell's disparity
         self.net = nn.Sequential(nn.Conv2d(features + 3 * scale * scale, hidden, 3, padding=1),
                                  nn.LeakyReLU(0.1, inplace=True), nn.Conv2d(hidden, 9 * scale * scale, 1))
         last = self.net[2]
@@ -53,7 +53,7 @@ class ConvexUpsampler(nn.Module):
         s = self.s
         logits = self.net(torch.cat([feats, F.pixel_unshuffle(image, s)], 1)).view(b, 9, s * s, h, w)
         if self.guide > 0:
-            logits = logits - self.guide * neighbour_errors(cost, image, other)
+            logits = logits - self.guide * neighbour_errors(cost, image, other, radius=self.radius)
         weights = torch.softmax(logits, dim=1)
         around = F.unfold(F.pad(cost, (1, 1, 1, 1), mode="replicate"), 3).view(b, levels, 9, h, w)
         up = torch.einsum("bknhw,blkhw->blnhw", weights, around)                 # (B, L, s*s, h, w)
@@ -61,15 +61,16 @@ class ConvexUpsampler(nn.Module):
 
 
 @torch.no_grad()
-def neighbour_errors(cost: torch.Tensor, image: torch.Tensor, other: torch.Tensor) -> torch.Tensor:
+def neighbour_errors(cost: torch.Tensor, image: torch.Tensor, other: torch.Tensor, *, radius: int = 0) -> torch.Tensor:
     """(B, 9, s*s, h, w): at each full-resolution pixel x, the warping error of the disparity d of each of the 3x3
     coarse cells around its own, in the order of ConvexUpsampler.forward: |g(y) - g'(y - d)| averaged over the
     3x3 pixels y around x, g and g' the grey levels of image and other. cost (B, L, h, w), level k at disparity
     s * k; image, other (B, 3, h*s, w*s). The window's pixels are stacked as channels and warped together, so
-    that all of them are scored with x's candidates, also where the window reaches into the next cell."""
+    that all of them are scored with x's candidates, also where the window reaches into the next cell. A cell's
+    disparity is its soft-argmin (over the levels within `radius` of its likeliest, as the network's own)."""
     b, _, h, w = cost.shape
     s = image.shape[2] // h
-    disp = s * soft_argmin(cost.float())                                          # (B, 1, h, w) in px
+    disp = s * soft_argmin(cost.float(), radius)                                  # (B, 1, h, w) in px
     cells = F.unfold(F.pad(disp, (1, 1, 1, 1), mode="replicate"), 3).view(b, 9, h, w)
     windows = [F.unfold(F.pad(t.float().mean(1, keepdim=True), (1, 1, 1, 1), mode="replicate"), 3)
                .view(b, 9, h * s, w * s) for t in (image, other)]               # (B, 3x3 window, H, W)
@@ -96,7 +97,7 @@ class OpenStereoNet(nn.Module):
 
     Where the paper is silent: features and volumes are at 1/`scale` resolution, and the cost volume is upsampled
     (ConvexUpsampler, guided by the warping error, or bilinear) to the input's H x W before soft-argmin over its
-    own levels, 0, s, 2s, ... (StereoNet's choice).
+    own levels, 0, s, 2s, ... (StereoNet's choice), all of them or those near the likeliest (Config.argmin_radius).
     Upsampling it along d too (to D+1 levels, PSMNet's choice) cost 4x the memory and, on Motorcycle at 256x384,
     learned no better (bad-1px after 300 frames 36 % against 32 %). Both volumes go through one Match-Net (shared
     weights) as a batch of two, the right-to-left one mirrored so that it has the same orientation as the
@@ -105,14 +106,14 @@ class OpenStereoNet(nn.Module):
 
     def __init__(self, cfg: Config):
         super().__init__()
-        self.scale = cfg.scale
+        self.scale, self.radius = cfg.scale, cfg.argmin_radius
         self.fast = cfg.fast    # the fused first Match-Net layer and channels_last_3d; False: the reference path
         self.feature_net = FeatureNet(features=cfg.features, layers=cfg.feature_layers, scale=cfg.scale)
         self.feature_lstm = recurrent(cfg.features, lstm=cfg.lstm, kernel=cfg.lstm_kernel, dims=2)
         self.match_net = MatchNet(features=cfg.features, channels=cfg.match_channels, lstm=cfg.lstm,
                                   lstm_kernel=cfg.lstm_kernel)
-        self.upsampler = (ConvexUpsampler(cfg.features, cfg.scale, guide=cfg.upsample_guide)
-                          if cfg.upsample == "convex" else None)
+        self.upsampler = (ConvexUpsampler(cfg.features, cfg.scale, guide=cfg.upsample_guide,
+                                          radius=cfg.argmin_radius) if cfg.upsample == "convex" else None)
         self.apply(init_weights)
 
     def blocks(self) -> dict[str, list[nn.Module]]:
@@ -148,5 +149,5 @@ class OpenStereoNet(nn.Module):
         else:
             cost = self.upsampler(cost, torch.cat([fl, fr.flip(3)]), torch.cat([left, right.flip(3)]),
                                   torch.cat([right, left.flip(3)]))
-        disp = s * soft_argmin(cost)                                             # level k is disparity s * k
+        disp = s * soft_argmin(cost, self.radius)                                # level k is disparity s * k
         return {"disp_left": disp[:b], "disp_right": disp[b:].flip(3), "cost": cost[:b]}

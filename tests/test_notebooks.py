@@ -69,7 +69,7 @@ def test_committed_without_outputs_and_with_a_parameters_cell(path):
     tagged = [c for c in code if "parameters" in c.metadata.get("tags", [])]
     assert len(tagged) == 1 and code.index(tagged[0]) == 1, "the second code cell, and only it, is tagged parameters"
     names = [line.split("=")[0].strip() for line in tagged[0].source.splitlines() if "=" in line]
-    assert names == PARAMETERS
+    assert names[:len(PARAMETERS)] == PARAMETERS, "the common parameters first, in order; a notebook's own after them"
 
 
 def test_the_python3_kernel_is_this_python():
