@@ -30,15 +30,16 @@ class ConvexUpsampler(nn.Module):
     foreground from fattening into the background by up to a cell (s px) at every depth edge.
 
     `guide` > 0 also lowers each cell's logit at a pixel by guide x the warping error there of that cell's own
-    disparity (neighbour_errors): a pixel near an edge takes its cost from the cell whose disparity matches it. The
-    image says where an edge may be; the warping error says on which side a pixel is, also where the image shows
-    no edge. It can only choose among the cells' disparities: it does not help a net that predicts one disparity
-    everywhere (README: random dots). No weights: the term is computed, not learned, and needs no gradient."""
+    disparity (neighbour_errors; the cell's soft-argmin at the network's `radius`): a pixel near an edge takes its
+    cost from the cell whose disparity matches it. The image says where an edge may be; the warping error says on
+    which side a pixel is, also where the image shows no edge. It can only choose among the cells' disparities: it
+    does not help a net that predicts one disparity everywhere (README: random dots). No weights: the term is
+    computed, not learned, and needs no gradient."""
 
-    def __init__(self, features: int, scale: int, hidden: int = 64, guide: float = 0.0, radius: int = 0):
+    def __init__(self, features: int, scale: int, hidden: int = 64, guide: float = 0.0):
         super().__init__()
         self.s = scale
-        self.guide, self.radius = guide, radius   # radius: of the soft-argmin that gives each cell's disparity
+        self.guide = guide
         self.net = nn.Sequential(nn.Conv2d(features + 3 * scale * scale, hidden, 3, padding=1),
                                  nn.LeakyReLU(0.1, inplace=True), nn.Conv2d(hidden, 9 * scale * scale, 1))
         last = self.net[2]
@@ -47,13 +48,13 @@ class ConvexUpsampler(nn.Module):
             last.bias.copy_(bilinear_logits(scale))
 
     def forward(self, cost: torch.Tensor, feats: torch.Tensor, image: torch.Tensor,
-                other: torch.Tensor) -> torch.Tensor:
+                other: torch.Tensor, radius: int = 0) -> torch.Tensor:
         # cost (B, L, h, w), feats (B, F, h, w), image and other view (B, 3, h*s, w*s) -> (B, L, h*s, w*s)
         b, levels, h, w = cost.shape
         s = self.s
         logits = self.net(torch.cat([feats, F.pixel_unshuffle(image, s)], 1)).view(b, 9, s * s, h, w)
         if self.guide > 0:
-            logits = logits - self.guide * neighbour_errors(cost, image, other, radius=self.radius)
+            logits = logits - self.guide * neighbour_errors(cost, image, other, radius=radius)
         weights = torch.softmax(logits, dim=1)
         around = F.unfold(F.pad(cost, (1, 1, 1, 1), mode="replicate"), 3).view(b, levels, 9, h, w)
         up = torch.einsum("bknhw,blkhw->blnhw", weights, around)                 # (B, L, s*s, h, w)
@@ -112,8 +113,8 @@ class OpenStereoNet(nn.Module):
         self.feature_lstm = recurrent(cfg.features, lstm=cfg.lstm, kernel=cfg.lstm_kernel, dims=2)
         self.match_net = MatchNet(features=cfg.features, channels=cfg.match_channels, lstm=cfg.lstm,
                                   lstm_kernel=cfg.lstm_kernel)
-        self.upsampler = (ConvexUpsampler(cfg.features, cfg.scale, guide=cfg.upsample_guide,
-                                          radius=cfg.argmin_radius) if cfg.upsample == "convex" else None)
+        self.upsampler = (ConvexUpsampler(cfg.features, cfg.scale, guide=cfg.upsample_guide)
+                          if cfg.upsample == "convex" else None)
         self.apply(init_weights)
 
     def blocks(self) -> dict[str, list[nn.Module]]:
@@ -148,6 +149,6 @@ class OpenStereoNet(nn.Module):
             cost = F.interpolate(cost, size=(h, w), mode="bilinear", align_corners=False)  # (2B, D/s+1, H, W)
         else:
             cost = self.upsampler(cost, torch.cat([fl, fr.flip(3)]), torch.cat([left, right.flip(3)]),
-                                  torch.cat([right, left.flip(3)]))
+                                  torch.cat([right, left.flip(3)]), self.radius)
         disp = s * soft_argmin(cost, self.radius)                                # level k is disparity s * k
         return {"disp_left": disp[:b], "disp_right": disp[b:].flip(3), "cost": cost[:b]}
