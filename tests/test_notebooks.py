@@ -176,6 +176,10 @@ def test_middlebury_runs_every_scene_under_a_root_of_several_years(tmp_path):
     assert {"Motorcycle", "Art", "Cones", "tsukuba", "Plastic"} <= set(metrics["scenes"])
     assert all(within(s["osn"]["bad1"], 0, 100) and within(s["sgbm"]["bad1"], 0, 100)
                for s in metrics["scenes"].values())
+    for method in ("osn", "sgbm"):   # the table's summary: each method's mean over the scenes
+        values = [s[method]["bad1"] for s in metrics["scenes"].values()]
+        assert metrics["mean"][method]["bad1"] == pytest.approx(sum(values) / len(values))
+    assert f"mean of {len(metrics['scenes'])}" in (tmp_path / "mb" / "middlebury.md").read_text()
 
 
 @needs_shared
