@@ -60,13 +60,36 @@ def masked_mean(t: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return ((t * mask).sum(dims) / mask.expand_as(t).sum(dims).clamp_min(1.0)).mean()
 
 
+def census_transform(t: torch.Tensor, radius: int = 3) -> torch.Tensor:
+    """(B, C, H, W) in [0, 1] -> (B, (2r+1)^2, H, W): the soft ternary census of the grey image (Zabih and Woodfill
+    1994; its soft form from Meister et al., UnFlow, 2018): each pixel's difference to every pixel of its window, in
+    grey levels 0-255, squashed to about its sign by x / sqrt(0.81 + x^2). Blind to gain and offset, so a faint
+    texture counts about as much as a strong one."""
+    grey = t.mean(1, keepdim=True) * 255
+    b, _, h, w = grey.shape
+    k = 2 * radius + 1
+    diff = F.unfold(F.pad(grey, (radius,) * 4, mode="replicate"), k).view(b, k * k, h, w) - grey
+    return diff / torch.sqrt(0.81 + diff * diff)
+
+
+def census_distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """(B, 1, H, W): the mean over the window of the robust distance x^2 / (0.1 + x^2) between the two images'
+    census transforms (UnFlow's), in [0, 1)."""
+    diff = (census_transform(a) - census_transform(b)) ** 2
+    return (diff / (0.1 + diff)).mean(1, keepdim=True)
+
+
 def data_term(image: torch.Tensor, recon: torch.Tensor, mask: torch.Tensor, *, lambda1: float = 0.8,
-              lambda2: float = 0.1) -> torch.Tensor:
-    """L_data = mean over mask of lambda1 (1 - SSIM)/2 + lambda2 (|I - I'| + |grad I - grad I'|)."""
+              lambda2: float = 0.1, census: float = 0.0) -> torch.Tensor:
+    """L_data = mean over mask of lambda1 (1 - SSIM)/2 + lambda2 (|I - I'| + |grad I - grad I'|), plus census x
+    census_distance(I, I') where census > 0 (not the paper's)."""
     gi, gr = gradients(image), gradients(recon)
     grad_diff = (gi[0] - gr[0]).abs() + (gi[1] - gr[1]).abs()
     per_pixel = lambda1 * (1 - ssim(image, recon)).clamp(0, 2) / 2 + lambda2 * ((image - recon).abs() + grad_diff)
-    return masked_mean(per_pixel.mean(1, keepdim=True), mask)
+    per_pixel = per_pixel.mean(1, keepdim=True)
+    if census > 0:
+        per_pixel = per_pixel + census * census_distance(image, recon)
+    return masked_mean(per_pixel, mask)
 
 
 def smoothness_term(disp: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
@@ -136,7 +159,8 @@ def view_loss(image: torch.Tensor, other: torch.Tensor, disp: torch.Tensor, *, s
     for k, (img, oth, d) in enumerate(zip(pyramid(image, levels), pyramid(other, levels), pyramid(disp, levels))):
         weight = 1.0 if k < cfg.loss_scales_kept else fade
         recon, inside = warp(oth, d / 2 ** k, sign=sign)
-        total = total + weight * data_term(img, recon, inside, lambda1=cfg.lambda1, lambda2=cfg.lambda2)
+        total = total + weight * data_term(img, recon, inside, lambda1=cfg.lambda1, lambda2=cfg.lambda2,
+                                            census=cfg.census)
         weights += weight
     return total / weights
 

@@ -5,7 +5,8 @@ import torch
 from osn import Config
 import pytest
 
-from osn.loss import data_term, matching_cost, self_supervised_loss, smoothness_term, view_loss, warp
+from osn.loss import (census_distance, data_term, matching_cost, self_supervised_loss, smoothness_term, view_loss,
+                      warp)
 
 
 def shifted_pair(d=5, h=24, w=48, seed=0):
@@ -23,13 +24,26 @@ def test_warp_with_true_disparity_rebuilds_the_left_view():
     assert torch.all(inside[..., :5] == 0) and torch.all(inside[..., 5:] == 1)
 
 
-def test_data_term_is_near_zero_at_the_true_disparity_and_larger_elsewhere():
+@pytest.mark.parametrize("census", [0.0, 0.5])
+def test_data_term_is_near_zero_at_the_true_disparity_and_larger_elsewhere(census):
     left, right = shifted_pair(d=5)
     def term(d):
         recon, inside = warp(right, torch.full((1, 1, 24, 48), float(d)), sign=-1)
-        return float(data_term(left, recon, inside))
-    assert term(5) < 1e-3
+        return float(data_term(left, recon, inside, census=census))
+    assert term(5) < (1e-3 if census == 0 else 5e-3)   # census windows beside the masked strip reach into it
     assert term(3) > 20 * max(term(5), 1e-4) and term(8) > 20 * max(term(5), 1e-4)
+
+
+def test_census_distance_is_blind_to_gain_and_offset_and_sees_a_faint_shifted_texture():
+    """The census term's point: a texture at a tenth of its contrast is as far from its shifted copy as at full
+    contrast, where the L1 distance shrinks tenfold; a change of gain and offset alone costs (almost) nothing."""
+    left, right = shifted_pair(d=5)
+    recon, _ = warp(right, torch.full((1, 1, 24, 48), 3.0), sign=-1)       # 2 px off
+    assert float(census_distance(left, 0.5 * left + 0.2).mean()) < 0.05
+    faint = lambda t: 0.5 + 0.1 * (t - 0.5)                                 # noqa: E731
+    strong, weak = (float(census_distance(f(left), f(recon))[..., 8:].mean()) for f in (lambda t: t, faint))
+    assert strong > 0.2 and weak > 0.8 * strong
+    assert float((faint(left) - faint(recon)).abs().mean()) < 0.15 * float((left - recon).abs().mean())
 
 
 def test_smoothness_is_zero_on_a_plane_and_positive_on_a_step():
