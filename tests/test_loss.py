@@ -35,7 +35,7 @@ def test_data_term_is_near_zero_at_the_true_disparity_and_larger_elsewhere(censu
 
 
 def test_census_distance_is_blind_to_gain_and_offset_and_sees_a_faint_shifted_texture():
-    """The census term's point: a texture at a tenth of its contrast is as far from its shifted copy as at full
+    """The census term's point: a texture at a tenth of its contrast is about as far from its shifted copy as at full
     contrast, where the L1 distance shrinks tenfold; a change of gain and offset alone costs (almost) nothing."""
     left, right = shifted_pair(d=5)
     recon, _ = warp(right, torch.full((1, 1, 24, 48), 3.0), sign=-1)       # 2 px off
