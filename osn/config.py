@@ -28,7 +28,7 @@ class Config:
     mu: float = 0.05                # weight of the regularization term
     lambda1: float = 0.8            # SSIM weight
     lambda2: float = 0.1            # L1 + gradient weight
-    census: float = 0.0             # paper silent: weight of a soft census distance in the data term (UnFlow); 0: off
+    census: float = 0.5             # paper silent: weight of a soft census distance (UnFlow) in the data term; 0: off
     loss_scales: int = 4            # paper silent: photometric loss on an image pyramid of this many levels
     loss_scales_kept: int = 2       # its levels that stay: the coarser ones fade out with the prior (prior_frames)
     lr_consistency: float = 0.0     # paper silent: weight of |d_L - warp(d_R)|, from the right-to-left volume; 0: off

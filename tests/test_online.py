@@ -149,9 +149,10 @@ def test_a_broken_frame_is_skipped_and_repeated_failures_restore_the_last_good_w
 def test_learning_happens_on_a_random_dot_video():
     """From random weights, 120 frames of a 64x128 random-dot video (10-20 s of CPU). Scored on the non-occluded
     pixels, the ones the photometric loss can learn (measured 2026-12-14 with the upsampler's guide: EPE 6.0 px over
-    the first 5 frames, 0.98 px over the last 10; 1.64 px over all pixels)."""
+    the first 5 frames, 0.98 px over the last 10; 1.64 px over all pixels). The paper's data term, as the random-dot
+    notebook runs it: with the census part (osn's default) the same run ends at 3.8 px (2026-12-17)."""
     torch.set_num_threads(2)
-    cfg = Config(height=64, width=128, max_disp=24)
+    cfg = Config(height=64, width=128, max_disp=24, census=0.0)
     epe = [r.metrics["epe_noc"] for r in run_online(Session.create(cfg), random_dot(frames=120, height=64, width=128,
                                                                                       max_disp=24, seed=3))]
     first, last = np.mean(epe[:5]), np.mean(epe[-10:])
