@@ -132,6 +132,13 @@ def test_checkpoint_round_trip_reproduces_the_next_prediction(tmp_path):
     assert np.array_equal(got.disp, expected.disp) and got.loss == expected.loss
 
 
+def test_a_checkpoint_keeps_its_architecture(tmp_path):
+    save_checkpoint(Session.create(CFG), tmp_path / "primed.pt")
+    assert load_checkpoint(tmp_path / "primed.pt", scale=CFG.scale, lr=CFG.lr / 2).cfg.lr == CFG.lr / 2
+    with pytest.raises(ValueError, match=f"scale=2 would change the checkpoint's architecture \\(scale={CFG.scale}\\)"):
+        load_checkpoint(tmp_path / "primed.pt", scale=2)
+
+
 def test_a_broken_frame_is_skipped_and_repeated_failures_restore_the_last_good_weights():
     good = list(video(3))
     broken = dataclasses.replace(good[0], left=np.full_like(good[0].left, np.nan))
