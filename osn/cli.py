@@ -178,8 +178,7 @@ def configure(args) -> tuple[Config, dict | None]:
         if args.method != "osn":
             raise UsageError("--checkpoint: only --method osn learns; sgbm has no checkpoint")
         saved = read_checkpoint_config(args.checkpoint)
-        changed = [name for name in ARCHITECTURE if name in flags and flags[name] != getattr(saved, name)]
-        if changed:
+        if changed := saved.architecture_changes(flags):
             raise UsageError(f"{args.checkpoint}: --{changed[0].replace('_', '-')} would change the checkpoint's "
                              f"architecture ({changed[0]}={getattr(saved, changed[0])}); drop the flag")
         overrides = {k: v for k, v in flags.items() if k not in ARCHITECTURE}

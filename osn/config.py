@@ -70,6 +70,10 @@ class Config:
     def replace(self, **changes) -> "Config":
         return dataclasses.replace(self, **changes)
 
+    def architecture_changes(self, changes: dict) -> list[str]:
+        """The ARCHITECTURE fields that `changes` would set away from this config's (a checkpoint fixes them)."""
+        return [name for name in ARCHITECTURE if name in changes and changes[name] != getattr(self, name)]
+
 
 # the fields that shape the weights: a checkpoint fixes them
 ARCHITECTURE = ("features", "feature_layers", "scale", "match_channels", "lstm", "lstm_kernel", "upsample")

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 import torch
 
-from .config import ARCHITECTURE, Config
+from .config import Config
 from .loss import self_supervised_loss
 from .metrics import frame_metrics, to_resolution
 from .network import OpenStereoNet
@@ -89,11 +89,12 @@ def save_checkpoint(session: Session, path: str | Path) -> None:
 def load_checkpoint(path: str | Path, **overrides) -> Session:
     """A primed session; `overrides` change config fields that do not alter the architecture (lr, backprop, ...)."""
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    for name in ARCHITECTURE:
-        if name in overrides and overrides[name] != ckpt["config"][name]:
-            raise ValueError(f"{path}: {name}={overrides[name]} would change the checkpoint's architecture "
-                             f"({name}={ckpt['config'][name]}); leave {name} at the checkpoint's")
-    session = Session.create(Config(**ckpt["config"]).replace(**overrides))
+    saved = Config(**ckpt["config"])
+    if changed := saved.architecture_changes(overrides):
+        name = changed[0]
+        raise ValueError(f"{path}: {name}={overrides[name]} would change the checkpoint's architecture "
+                         f"({name}={getattr(saved, name)}); leave {name} at the checkpoint's")
+    session = Session.create(saved.replace(**overrides))
     session.model.load_state_dict(ckpt["model"])
     session.optimizer.load_state_dict(ckpt["optimizer"])
     dev = session.cfg.device
