@@ -2,14 +2,14 @@
 data each reads (or the command that fetches it), osn and SGBM run over the same frames into one row per frame,
 means per condition, the four ablation types, and the files a notebook records (CSV, Markdown, metrics.json, PNG).
 
-Stopping for the user (no GPU, missing data) raises SystemExit with one line, which a notebook shows as that line.
+Stopping for the user (a bad parameter, no GPU, missing data) raises osn.errors' one-line exceptions, which a notebook
+shows as that line.
 """
 from __future__ import annotations
 
 import csv
 import json
 import math
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,14 +18,12 @@ import torch
 from tqdm import tqdm
 
 from . import baselines
-from .config import PRESETS, Config
+from .config import ADDITIONS, LABELS, METHODS, PRESETS, Config, method_of
 from .data import FrameSequence, driving, kitti_odometry, kitti_raw, middlebury, motorcycle, repeat
-from .loss import warp
+from .errors import MissingData, NoGPU, UsageError
 from .metrics import column_means, finite_mean
 from .online import Session, load_checkpoint, run_online, save_checkpoint
-
-# IPython shows a SystemExit as its one line, then warns "To exit: use 'exit', 'quit', or Ctrl-D": not for us
-warnings.filterwarnings("ignore", message="To exit: use", category=UserWarning)
+from .warp import warp
 
 # §5.3: the four variants of the ablation, (lstm, backprop)
 TYPES = {1: (False, False), 2: (False, True), 3: (True, False), 4: (True, True)}
@@ -46,15 +44,39 @@ def config(preset: str = "cpu", *, height=None, width=None, max_disp=None, seed=
     """PRESETS[preset] with the notebook parameters that are set (None or "" keep the preset's value). Stops with one
     line when the device is a GPU that torch does not see, or the size is one the network cannot take."""
     if preset not in PRESETS:
-        raise SystemExit(f"preset {preset!r}: not one of {', '.join(PRESETS)}")
+        raise UsageError(f"preset {preset!r}: not one of {', '.join(PRESETS)}")
     given = dict(height=height, width=width, max_disp=max_disp, seed=seed, device=device)
     cfg = PRESETS[preset].replace(**{k: v for k, v in given.items() if v not in (None, "")})
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
-        raise SystemExit(f"preset {preset!r} runs on {cfg.device!r}, but torch sees no CUDA GPU here: "
+        raise NoGPU(f"preset {preset!r} runs on {cfg.device!r}, but torch sees no CUDA GPU here: "
                          "run with -p preset cpu (or -p device cpu)")
     if (cfg.height, cfg.width) != cfg.nearest_size():
-        raise SystemExit(f"size {cfg.height}x{cfg.width}: the network takes multiples of {4 * cfg.scale}")
+        raise UsageError(f"size {cfg.height}x{cfg.width}: the network takes multiples of {4 * cfg.scale}")
     return cfg
+
+
+def methods(spec: str) -> list[str]:
+    """The `methods` parameter, "paper,osn,sgbm" or any subset, as a list in that order: osn's two methods
+    (osn.config.METHODS) and the StereoSGBM baseline. Stops with one line on an unknown name."""
+    names = [m.strip() for m in spec.split(",") if m.strip()]
+    unknown = [m for m in names if m not in LABELS]
+    if unknown or not names:
+        raise UsageError(f"methods {spec!r}: a comma-separated subset of {','.join(LABELS)}")
+    return [m for m in LABELS if m in names]
+
+
+def learners(spec: str) -> list[str]:
+    """The osn methods among `methods(spec)` (those that learn; not sgbm)."""
+    return [m for m in methods(spec) if m in METHODS]
+
+
+def method_config(cfg: Config, method: str) -> Config:
+    """cfg run as `method` (osn.config.METHODS): its size, device and seed, the method's fields."""
+    return cfg.replace(**METHODS[method])
+
+
+def label(method: str) -> str:
+    return LABELS[method]
 
 
 def scene_config(cfg: Config, frame, *, fit_width: bool = True, max_disp=None) -> Config:
@@ -74,17 +96,24 @@ def require(path, kind: str) -> Path:
     """path if it exists; else stop with one line naming the command that fetches (or makes) it."""
     path = Path(path).expanduser()
     if not path.exists():
-        raise SystemExit(f"{path}: not found; get it with: {FETCH[kind].format(root=path)}")
+        raise MissingData(f"{path}: not found; get it with: {FETCH[kind].format(root=path)}")
     return path
 
 
-def session(cfg: Config, checkpoint: str = "", **changes) -> Session:
-    """Random weights from cfg (§5: no pre-training), or a checkpoint's weights, optimizer and cLSTM states run at
-    cfg's size, disparity range and device; changes: other fields that leave the architecture alone (adapt)."""
+def session(cfg: Config, checkpoint: str = "", method: str = "osn", **changes) -> Session:
+    """Random weights from cfg run as `method` (§5: no pre-training), or a checkpoint's weights, optimizer and cLSTM
+    states run at cfg's size, disparity range and device; `{method}` in the checkpoint's path is replaced by the
+    method's name (the prime notebook writes prime_paper.pt and prime_osn.pt); changes: other fields that leave
+    the architecture alone (adapt)."""
     if not checkpoint:
-        return Session.create(cfg.replace(**changes))
-    return load_checkpoint(require(checkpoint, "checkpoint"), height=cfg.height, width=cfg.width,
-                           max_disp=cfg.max_disp, device=cfg.device, **changes)
+        return Session.create(method_config(cfg, method).replace(**changes))
+    path = require(checkpoint.format(method=method), "checkpoint")
+    session = load_checkpoint(path, height=cfg.height, width=cfg.width, max_disp=cfg.max_disp, device=cfg.device,
+                              **changes)
+    if (found := method_of(session.cfg)) != method:
+        raise UsageError(f"{path}: a checkpoint of {found or 'a mix of the methods'}, not of {method}; "
+                         "put {method} in the checkpoint path to give one per method")
+    return session
 
 
 # --- running -------------------------------------------------------------------------------------------------------
@@ -113,8 +142,17 @@ class Run:
 
 
 def run_osn(session: Session, frames, *, keep=(), desc: str = "osn") -> Run:
-    """osn.run_online over frames, with a progress bar."""
-    return _collect("osn", lambda tapped: run_online(session, tapped), frames, keep, desc, session)
+    """osn.run_online over frames, with a progress bar; the run's method is the session's (paper or osn)."""
+    return _collect(method_of(session.cfg) or "osn", lambda tapped: run_online(session, tapped), frames, keep, desc,
+                    session)
+
+
+def run_method(method: str, cfg: Config, frames, *, checkpoint: str = "", keep=(), desc: str = "", **changes) -> Run:
+    """One of methods() over frames: osn as `method` (from random weights or the method's checkpoint), or SGBM."""
+    desc = desc or method
+    if method == "sgbm":
+        return run_sgbm(cfg, frames, keep=keep, desc=desc)
+    return run_osn(session(cfg, checkpoint, method, **changes), frames, keep=keep, desc=desc)
 
 
 def run_sgbm(cfg: Config, frames, *, keep=(), desc: str = "sgbm") -> Run:
@@ -162,17 +200,30 @@ def photometric_error(frame, disp: np.ndarray) -> float:
     return finite_mean(np.abs(recon - frame.left).mean(axis=2)[inside])
 
 
-def prime(cfg: Config, frames, *, checkpoint: str = "", desc: str = "prime") -> Run:
-    """§5.1's network prime: learn online on frames from random weights (or from a checkpoint); run.session is the
-    primed session, for osn.save_checkpoint."""
-    return run_osn(session(cfg, checkpoint), frames, desc=desc)
+def prime(cfg: Config, frames, *, method: str = "osn", checkpoint: str = "", desc: str = "") -> Run:
+    """§5.1's network prime: learn online on frames from random weights (or from a checkpoint) as `method`;
+    run.session is the primed session, for osn.save_checkpoint."""
+    return run_osn(session(cfg, checkpoint, method), frames, desc=desc or f"prime {method}")
 
 
-def repeated_pair(cfg: Config, pair, frames: int, *, checkpoint: str = "") -> tuple[Run, Run]:
-    """§5.4's protocol: osn on the pair repeated as a `frames`-frame video, and SGBM on the pair once (it does
-    not learn, so the repeats would give the same map)."""
-    return (run_osn(session(cfg, checkpoint), repeat(pair, frames), desc=pair.name),
-            run_sgbm(cfg, [pair], desc=f"{pair.name} sgbm"))
+def prime_methods(spec: str, cfg: Config, frames, out_dir, checkpoint: str = "") -> tuple[str, dict[str, Run]]:
+    """Each osn method of `spec` primed on frames and saved as out_dir/prime_<method>.pt, unless `checkpoint`
+    (with {method} in it) is given. Returns the checkpoint path pattern and the priming runs."""
+    if checkpoint:
+        return checkpoint, {}
+    runs = {m: prime(cfg, frames, method=m) for m in learners(spec)}
+    pattern = str(Path(out_dir) / "prime_{method}.pt")
+    for m, run in runs.items():
+        save_checkpoint(run.session, pattern.format(method=m))
+    return pattern, runs
+
+
+def repeated_pair(cfg: Config, pair, frames: int, *, method: str = "osn", checkpoint: str = "") -> Run:
+    """§5.4's protocol: osn as `method` on the pair repeated as a `frames`-frame video, or SGBM on the pair once
+    (it does not learn, so the repeats would give the same map)."""
+    if method == "sgbm":
+        return run_sgbm(cfg, [pair], desc=f"{pair.name} sgbm")
+    return run_method(method, cfg, repeat(pair, frames), checkpoint=checkpoint, desc=f"{pair.name} {method}")
 
 
 def pooled(runs, keys=None) -> dict[str, float]:
@@ -226,7 +277,7 @@ def kitti_sequences(path) -> list[tuple[str, FrameSequence]]:
                 found.append((p.name, kitti_odometry(p)))
         if found:
             return found
-    raise SystemExit(f"{root}: no KITTI raw drive or odometry sequence; get one with: "
+    raise MissingData(f"{root}: no KITTI raw drive or odometry sequence; get one with: "
                      f"{FETCH['kitti'].format(root=root)}")
 
 
@@ -293,38 +344,111 @@ def change_response(rows: list[dict], key: str = "epe", window: int | None = Non
 
 # --- the ablation (§5.3) -------------------------------------------------------------------------------------------
 
-def ablation_checkpoints(checkpoint: str, cfg: Config, frames, out_dir) -> tuple[dict[bool, Path], dict[bool, Run]]:
-    """A primed LSTM net and a primed no-LSTM net for the four types: the checkpoints named in `checkpoint`
-    (comma-separated; each one's config says which net it is), and the missing ones primed here on `frames` from
-    random weights and saved in out_dir as prime_lstm.pt / prime_nolstm.pt. Returns {lstm: path}, {lstm: prime run}."""
+def ablation_checkpoints(checkpoint: str, spec: str, cfg: Config, frames, out_dir):
+    """A primed LSTM net and a primed no-LSTM net of each osn method of `spec`, for the four types: the checkpoints
+    named in `checkpoint` (comma-separated; each one's config says which method and net it is), and the missing ones
+    primed here on `frames` from random weights and saved in out_dir as prime_<method>_lstm.pt / _nolstm.pt.
+    Returns {(method, lstm): path}, {(method, lstm): prime run}."""
     paths, runs = {}, {}
     for name in (c.strip() for c in checkpoint.split(",") if c.strip()):
         path = require(name, "checkpoint")
-        lstm = bool(torch.load(path, map_location="cpu", weights_only=False)["config"]["lstm"])
-        if lstm in paths:
-            raise SystemExit(f"checkpoint: {paths[lstm]} and {path} are both {'LSTM' if lstm else 'no-LSTM'} nets")
-        paths[lstm] = path
-    for lstm in (True, False):
-        if lstm not in paths:
-            runs[lstm] = prime(cfg.replace(lstm=lstm), frames, desc=f"prime {'LSTM' if lstm else 'no-LSTM'} net")
-            paths[lstm] = Path(out_dir) / f"prime_{'lstm' if lstm else 'nolstm'}.pt"
-            save_checkpoint(runs[lstm].session, paths[lstm])
+        saved = Config(**torch.load(path, map_location="cpu", weights_only=False)["config"])
+        key = (method_of(saved), saved.lstm)
+        if key in paths:
+            raise UsageError(f"checkpoint: {paths[key]} and {path} are both {net_name(*key)} nets")
+        paths[key] = path
+    for method in learners(spec):
+        for lstm in (True, False):
+            if (method, lstm) not in paths:
+                key = (method, lstm)
+                runs[key] = prime(cfg.replace(lstm=lstm), frames, method=method, desc=f"prime {net_name(*key)}")
+                paths[key] = Path(out_dir) / f"prime_{method}_{'lstm' if lstm else 'nolstm'}.pt"
+                save_checkpoint(runs[key].session, paths[key])
     return paths, runs
 
 
-def run_type(kind: int, checkpoints: dict[bool, Path], cfg: Config, frames, *, keep=()) -> Run:
-    """Ablation type 1-4 (TYPES) on frames, from the primed checkpoint of its architecture; types 1 and 3 never
-    update the weights, types 2 and 4 keep learning."""
+def net_name(method: str | None, lstm: bool) -> str:
+    return f"{method or 'mixed'} {'LSTM' if lstm else 'no-LSTM'}"
+
+
+def run_type(kind: int, method: str, checkpoints: dict, cfg: Config, frames, *, keep=()) -> Run:
+    """Ablation type 1-4 (TYPES) of `method` on frames, from the primed checkpoint of its architecture; types 1
+    and 3 never update the weights, types 2 and 4 keep learning."""
     lstm, backprop = TYPES[kind]
-    return run_osn(session(cfg, str(checkpoints[lstm]), adapt="full" if backprop else "none"), frames, keep=keep,
-                   desc=f"type {kind}")
+    return run_osn(session(cfg, str(checkpoints[method, lstm]), method, adapt="full" if backprop else "none"),
+                   frames, keep=keep, desc=f"{method} type {kind}")
+
+
+# §5.3's four comparisons: (what is switched on, the type with it, the type without it)
+EFFECTS = [("LSTM", 3, 1), ("LSTM", 4, 2), ("backprop", 2, 1), ("backprop", 4, 3)]
+
+
+def ablation_effects(types: dict[int, dict[str, float]], key: str) -> list[dict]:
+    """Each of EFFECTS on the mean `key` (an error: lower is better) of each type: both errors, the change and the
+    relative gain (e_without - e_with) / e_without, which is positive where the switch helps."""
+    rows = []
+    for effect, on, off in EFFECTS:
+        e_on, e_off = types[on][key], types[off][key]
+        rows.append({"effect": effect, "types": f"{on} against {off}", "with": e_on, "without": e_off,
+                     "change": e_on - e_off, "gain": (e_off - e_on) / e_off if e_off else math.nan})
+    return rows
+
+
+# --- what each addition buys (the additions notebook) ------------------------------------------------------------
+
+def addition_steps(kinds: str = "cumulative,alone") -> dict[str, dict]:
+    """Configurations from the paper's method towards osn's (osn.config.ADDITIONS), as {name: fields to set}:
+    "paper" itself, then "cumulative": each addition on top of the ones before it (the last is osn's defaults),
+    and "alone": each addition on the paper's method by itself (the first is the first cumulative one, not
+    repeated)."""
+    kinds = {k.strip() for k in kinds.split(",") if k.strip()}
+    if not kinds <= {"cumulative", "alone"}:
+        raise UsageError(f"steps {','.join(sorted(kinds))}: cumulative, alone or both")
+    osn, names = METHODS["osn"], list(ADDITIONS)
+    steps = {"paper": {}}
+    for i, name in enumerate(names):
+        if "cumulative" in kinds:
+            steps[f"+ {name}" if i == 0 else f"... + {name}"] = {f: osn[f] for n in names[:i + 1]
+                                                                  for f in ADDITIONS[n][0]}
+        if "alone" in kinds and (i > 0 or "cumulative" not in kinds):
+            steps[f"{name} alone"] = {f: osn[f] for f in ADDITIONS[name][0]}
+    return steps
+
+
+def addition_verdicts(bad1: dict[str, dict[str, float]], steps: dict[str, dict]) -> list[dict]:
+    """For each addition, alone (against the paper's method) and as its cumulative step (against the step before):
+    on how many scenes it lowers bad-1px, counted over the scenes it was not chosen on (ADDITIONS), and the rule's
+    verdict: on by default only if it helps on most of those. bad1: {step: {scene: bad-1px}}."""
+    names, rows = list(ADDITIONS), []
+
+    def step_of(name: str, kind: str) -> str | None:
+        found = [s for s in steps if (s.endswith(f"+ {name}") if kind == "cumulative" else s == f"{name} alone")]
+        return found[0] if found else step_of(name, "cumulative") if kind == "alone" else None
+
+    for i, name in enumerate(names):
+        chosen_on = set(ADDITIONS[name][1])
+        before = "paper" if i == 0 else step_of(names[i - 1], "cumulative")
+        for kind, (step, base) in {"cumulative": (step_of(name, "cumulative"), before),
+                                   "alone": (step_of(name, "alone"), "paper")}.items():
+            if step not in bad1 or base not in bad1:
+                continue
+            held_out = [sc for sc in bad1[step] if sc not in chosen_on and math.isfinite(bad1[step][sc])
+                        and math.isfinite(bad1[base].get(sc, math.nan))]
+            helps = [sc for sc in held_out if bad1[step][sc] < bad1[base][sc]]
+            rows.append({"addition": name, "as": kind, "against": base, "chosen on": ", ".join(sorted(chosen_on)),
+                         "held-out scenes": len(held_out), "helps on": len(helps),
+                         "verdict": "keep" if len(helps) * 2 > len(held_out) else "opt-in"})
+    return rows
 
 
 # --- records -------------------------------------------------------------------------------------------------------
 
-def out_folder(out_dir) -> Path:
+def out_folder(out_dir, *, fresh: bool = False) -> Path:
+    """out_dir, made if need be; fresh: a notebook's start, which drops the metrics.json of an earlier run there."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    if fresh:
+        (out / "metrics.json").unlink(missing_ok=True)
     return out
 
 
@@ -342,17 +466,33 @@ def markdown(rows: list[dict], columns=None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_table(rows: list[dict], out_dir, name: str, columns=None) -> str:
-    """rows as out_dir/name.csv and out_dir/name.md; returns the Markdown."""
+def write_csv(rows: list[dict], out_dir, name: str, columns=None) -> Path:
+    """rows as out_dir/name.csv (per-frame rows: too long for the report); returns out_dir."""
     columns = list(columns or dict.fromkeys(k for row in rows for k in row))
     out = out_folder(out_dir)
     with open(out / f"{name}.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=columns, restval="", extrasaction="ignore")
         writer.writeheader()
         writer.writerows(rows)
+    return out
+
+
+def write_table(rows: list[dict], out_dir, name: str, columns=None) -> str:
+    """rows as out_dir/name.csv and out_dir/name.md, and under "tables" in out_dir/metrics.json (name ->
+    {"columns": [...], "rows": [{column: value}]}: what the report is built from); returns the Markdown."""
+    columns = list(columns or dict.fromkeys(k for row in rows for k in row))
+    out = write_csv(rows, out_dir, name, columns)
     text = markdown(rows, columns)
     (out / f"{name}.md").write_text(text)
+    metrics = read_metrics(out)
+    metrics.setdefault("tables", {})[name] = table_record(rows, columns)
+    _dump(metrics, out)
     return text
+
+
+def table_record(rows: list[dict], columns) -> dict:
+    """A table as the report reads it (metrics.json's "tables", a speed file's): every column of every row."""
+    return {"columns": list(columns), "rows": [{c: row.get(c) for c in columns} for row in rows]}
 
 
 def plain(value):
@@ -370,9 +510,20 @@ def plain(value):
     return value
 
 
+def read_metrics(out_dir) -> dict:
+    """out_dir/metrics.json, or {} before anything was written."""
+    path = Path(out_dir) / "metrics.json"
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
+def _dump(metrics: dict, out: Path) -> None:
+    (out / "metrics.json").write_text(json.dumps(plain(metrics), indent=2) + "\n")
+
+
 def write_metrics(metrics: dict, out_dir) -> None:
-    """metrics as out_dir/metrics.json (non-finite values as null)."""
-    (out_folder(out_dir) / "metrics.json").write_text(json.dumps(plain(metrics), indent=2) + "\n")
+    """metrics into out_dir/metrics.json (non-finite values as null), beside the tables write_table put there."""
+    out = out_folder(out_dir)
+    _dump({**read_metrics(out), **metrics}, out)
 
 
 def save_figure(fig, out_dir, name: str) -> None:

@@ -12,6 +12,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from osn import experiments as ex  # noqa: E402
 from osn import PRESETS, load_checkpoint, paper, plot, save_checkpoint  # noqa: E402
+from osn.config import ADDITIONS, METHODS, Config, differences, method_of  # noqa: E402
+from osn.errors import MissingData, NoGPU, UsageError  # noqa: E402
 from osn.data import FrameSequence, motorcycle, random_dot  # noqa: E402
 
 TINY = dict(height=32, width=64, max_disp=16)
@@ -25,12 +27,12 @@ def test_config_keeps_the_preset_where_a_parameter_is_unset_and_stops_on_bad_inp
     assert ex.config("cpu", height=None, width="", device="") == PRESETS["cpu"]
     assert ex.config("cpu", height=64, width=96, seed=3).replace(seed=0) == PRESETS["cpu"].replace(height=64,
                                                                                                         width=96)
-    with pytest.raises(SystemExit, match="multiples of 16"):
+    with pytest.raises(UsageError, match="multiples of 16"):
         ex.config("cpu", height=40)
-    with pytest.raises(SystemExit, match="not one of"):
+    with pytest.raises(UsageError, match="not one of"):
         ex.config("tpu")
     if not torch.cuda.is_available():
-        with pytest.raises(SystemExit, match="no CUDA GPU"):
+        with pytest.raises(NoGPU, match="no CUDA GPU"):
             ex.config("gpu")
 
 
@@ -41,7 +43,7 @@ def test_scene_config_keeps_the_aspect_ratio_in_multiples_of_16_and_takes_the_sc
 
 
 def test_missing_data_names_its_fetch_command(tmp_path):
-    with pytest.raises(SystemExit, match="get it with: python data_scripts/middlebury.py --root"):
+    with pytest.raises(MissingData, match="get it with: python data_scripts/middlebury.py --root"):
         ex.require(tmp_path / "nowhere", "middlebury")
     assert ex.require(tmp_path, "middlebury") == tmp_path
 
@@ -84,7 +86,14 @@ def test_tables_and_metrics_files(tmp_path):
     assert (tmp_path / "t.md").read_text() == text
     assert (tmp_path / "t.csv").read_text().splitlines()[0] == "method,epe,d1,note"
     ex.write_metrics({"a": np.float32(0.5), "b": math.inf, 3: [np.int64(2), tmp_path]}, tmp_path)
-    assert json.loads((tmp_path / "metrics.json").read_text()) == {"a": 0.5, "b": None, "3": [2, str(tmp_path)]}
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert {k: v for k, v in metrics.items() if k != "tables"} == {"a": 0.5, "b": None, "3": [2, str(tmp_path)]}
+    # the table is in metrics.json too, as the report reads it: every column, every row, non-finite as null
+    assert metrics["tables"]["t"] == {"columns": ["method", "epe", "d1", "note"], "rows": [
+        {"method": "osn", "epe": 1.23456, "d1": None, "note": None}, {"method": "sgbm", "epe": 2.0, "d1": None,
+                                                                       "note": "x"}]}
+    ex.out_folder(tmp_path, fresh=True)                  # a notebook's next run there starts without them
+    assert not (tmp_path / "metrics.json").exists() and (tmp_path / "t.csv").exists()
 
 
 def test_photometric_error_is_small_with_the_true_disparity_and_larger_without():
@@ -110,14 +119,81 @@ def test_ablation_types_start_from_their_primed_net_and_only_2_and_4_learn(tmp_p
     video = random_dot(frames=2, **TINY)
     lstm = ex.prime(cfg, video)
     save_checkpoint(lstm.session, tmp_path / "lstm.pt")
-    paths, primes = ex.ablation_checkpoints(str(tmp_path / "lstm.pt"), cfg, video, tmp_path)
-    assert list(primes) == [False] and paths[False] == tmp_path / "prime_nolstm.pt"
+    paths, primes = ex.ablation_checkpoints(str(tmp_path / "lstm.pt"), "osn", cfg, video, tmp_path)
+    assert list(primes) == [("osn", False)] and paths["osn", False] == tmp_path / "prime_osn_nolstm.pt"
     for kind, (has_lstm, learns) in ex.TYPES.items():
-        run = ex.run_type(kind, paths, cfg, video)
-        start = load_checkpoint(paths[has_lstm]).model.state_dict()
+        run = ex.run_type(kind, "osn", paths, cfg, video)
+        start = load_checkpoint(paths["osn", has_lstm]).model.state_dict()
         assert run.session.cfg.lstm == has_lstm and (run.session.cfg.adapt != "none") == learns
         same = all(torch.equal(v, run.session.model.state_dict()[k]) for k, v in start.items())
         assert same != learns, kind
+
+
+def test_ablation_effects_compare_the_types_they_name():
+    types = {1: {"epe": 4.0}, 2: {"epe": 2.0}, 3: {"epe": 3.0}, 4: {"epe": 1.0}}
+    effects = {(e["effect"], e["types"]): e for e in ex.ablation_effects(types, "epe")}
+    assert set(effects) == {("LSTM", "3 against 1"), ("LSTM", "4 against 2"), ("backprop", "2 against 1"),
+                            ("backprop", "4 against 3")}
+    lstm = effects["LSTM", "3 against 1"]
+    assert (lstm["with"], lstm["without"], lstm["change"], lstm["gain"]) == (3.0, 4.0, -1.0, 0.25)
+    assert effects["backprop", "4 against 3"]["gain"] == pytest.approx(2 / 3)
+    worse = ex.ablation_effects({**types, 4: {"epe": 5.0}}, "epe")
+    assert [e["gain"] < 0 for e in worse] == [False, True, False, True]     # a type 4 that hurts shows as a loss
+
+
+def test_methods_parameter_and_each_methods_config():
+    assert ex.methods("sgbm, paper") == ["paper", "sgbm"] and ex.learners("paper,osn,sgbm") == ["paper", "osn"]
+    with pytest.raises(UsageError, match="subset of paper,osn,sgbm"):
+        ex.methods("paper,madnet")
+    cfg = ex.config("cpu", **TINY)
+    paper_cfg = ex.method_config(cfg, "paper")
+    assert method_of(paper_cfg) == "paper" and method_of(cfg) == "osn"
+    assert (paper_cfg.height, paper_cfg.width, paper_cfg.max_disp) == (cfg.height, cfg.width, cfg.max_disp)
+    assert (paper_cfg.census, paper_cfg.matching_prior, paper_cfg.loss_scales, paper_cfg.upsample) == (0, 0, 1, "bilinear")
+    assert (paper_cfg.lr, paper_cfg.rms_momentum) == (1e-3, 0)                  # §5: constant 0.001, RMSProp
+    assert method_of(PRESETS["paper"]) == "paper" and (PRESETS["paper"].height, PRESETS["paper"].width) == (256, 512)
+    assert method_of(cfg.replace(census=0)) is None                              # a mix is neither
+
+
+def test_a_checkpoint_per_method(tmp_path):
+    cfg = ex.config("cpu", **TINY)
+    video = random_dot(frames=1, **TINY)
+    pattern, runs = ex.prime_methods("paper,osn,sgbm", cfg, video, tmp_path)
+    assert sorted(runs) == ["osn", "paper"] and pattern == str(tmp_path / "prime_{method}.pt")
+    for m in runs:
+        assert method_of(ex.session(cfg, pattern, m).cfg) == m
+    with pytest.raises(UsageError, match="a checkpoint of paper, not of osn"):
+        ex.session(cfg, str(tmp_path / "prime_paper.pt"), "osn")
+
+
+def test_the_differences_table_is_every_field_the_methods_set():
+    rows = differences()
+    assert [r["field"] for r in rows] == [f for f in METHODS["osn"]]
+    assert all(r["paper"] == METHODS["paper"][r["field"]] and r["osn"] == getattr(Config(), r["field"]) for r in rows)
+    assert all(r["why"].startswith("osn:") for r in rows)       # each one of osn's additions, with its reason
+
+
+def test_additions_go_from_the_paper_to_osn_and_the_rule_counts_only_held_out_scenes():
+    steps = ex.addition_steps()
+    names = list(ADDITIONS)
+    assert sorted(f for fields, _ in ADDITIONS.values() for f in fields) == sorted(METHODS["osn"])
+    cumulative = [s for s in steps if "+" in s]
+    assert steps["paper"] == {} and steps[cumulative[-1]] == METHODS["osn"] and len(cumulative) == len(names)
+    assert all(set(steps[a]) < set(steps[b]) for a, b in zip(cumulative, cumulative[1:]))
+    assert f"{names[0]} alone" not in steps and steps[f"{names[1]} alone"] == {f: METHODS["osn"][f]
+                                                                                for f in ADDITIONS[names[1]][0]}
+    chosen = ADDITIONS[names[0]][1]
+    held_out = ["street", "random dots", "Cones"]
+    assert not set(held_out) & set(chosen)
+    # the first addition lowers bad-1px on the scenes it was chosen on and on one of three held out: opt-in
+    bad1 = {s: {sc: 10.0 for sc in [*chosen, *held_out]} for s in steps}
+    bad1[cumulative[0]] = {**{sc: 1.0 for sc in chosen}, "street": 1.0, "random dots": 20.0, "Cones": 20.0}
+    verdict = {(v["addition"], v["as"]): v for v in ex.addition_verdicts(bad1, steps)}
+    first = verdict[names[0], "cumulative"]
+    assert (first["held-out scenes"], first["helps on"], first["verdict"]) == (3, 1, "opt-in")
+    assert verdict[names[0], "alone"]["helps on"] == 1                           # alone, the first is its own step
+    bad1[cumulative[0]]["Cones"] = 1.0
+    assert ex.addition_verdicts(bad1, steps)[0]["verdict"] == "keep"
 
 
 def test_figures_return_their_artists():
