@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import tempfile
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -20,6 +22,7 @@ import numpy as np
 import torch
 
 from .config import Config
+from .errors import NoGPU, UsageError
 from .loss import self_supervised_loss
 from .metrics import frame_metrics, to_resolution
 from .network import OpenStereoNet
@@ -45,7 +48,7 @@ class Session:
     def create(cls, cfg: Config) -> "Session":
         """Random weights from cfg.seed (§5: no pre-training)."""
         if cfg.device.startswith("cuda") and not torch.cuda.is_available():
-            raise RuntimeError(f"device {cfg.device!r} asked for, but torch sees no CUDA GPU")
+            raise NoGPU(f"device {cfg.device!r} asked for, but torch sees no CUDA GPU")
         torch.manual_seed(cfg.seed)
         model = OpenStereoNet(cfg).to(cfg.device)
         return cls(cfg, model, rmsprop(model.parameters(), cfg))
@@ -79,11 +82,23 @@ def lstm_cells(model: OpenStereoNet) -> list:
 
 
 def save_checkpoint(session: Session, path: str | Path) -> None:
-    """Weights, optimizer, config, cLSTM states and frame count: enough to continue exactly where it stopped."""
-    torch.save({"config": dataclasses.asdict(session.cfg), "model": session.model.state_dict(),
-                "optimizer": session.optimizer.state_dict(), "lstm": [c.state for c in lstm_cells(session.model)],
-                "frames_seen": session.frames_seen, "updates": session.updates, "loss_mean": session.loss_mean,
-                "mad": session.mad}, path)
+    """Weights, optimizer, config, cLSTM states, frame count and the guard's memory (running loss, failures, the
+    last good weights): enough to continue exactly where it stopped. Written to a temporary file first and then
+    renamed over `path`, so that a kill during the write leaves the previous checkpoint whole."""
+    path = Path(path)
+    good = None if session.good is None else [t.detach().cpu() for t in session.good[1]]
+    state = {"config": dataclasses.asdict(session.cfg), "model": session.model.state_dict(),
+             "optimizer": session.optimizer.state_dict(), "lstm": [c.state for c in lstm_cells(session.model)],
+             "frames_seen": session.frames_seen, "updates": session.updates, "loss_mean": session.loss_mean,
+             "failures": session.failures, "mad": session.mad, "good": good}
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(state, f)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
 
 
 def load_checkpoint(path: str | Path, **overrides) -> Session:
@@ -92,7 +107,7 @@ def load_checkpoint(path: str | Path, **overrides) -> Session:
     saved = Config(**ckpt["config"])
     if changed := saved.architecture_changes(overrides):
         name = changed[0]
-        raise ValueError(f"{path}: {name}={overrides[name]} would change the checkpoint's architecture "
+        raise UsageError(f"{path}: {name}={overrides[name]} would change the checkpoint's architecture "
                          f"({name}={getattr(saved, name)}); leave {name} at the checkpoint's")
     session = Session.create(saved.replace(**overrides))
     session.model.load_state_dict(ckpt["model"])
@@ -102,6 +117,10 @@ def load_checkpoint(path: str | Path, **overrides) -> Session:
         cell.state = None if state is None else tuple(s.to(dev) for s in state)
     session.frames_seen, session.loss_mean = ckpt["frames_seen"], ckpt["loss_mean"]
     session.updates, session.mad = ckpt["updates"], ckpt["mad"]
+    session.failures = ckpt.get("failures", 0)          # checkpoints before the guard's state was saved: a fresh guard
+    if ckpt.get("good") is not None:
+        live = guarded_tensors(session)[:len(ckpt["good"])]
+        session.good = (live, [saved.to(t.device) for saved, t in zip(ckpt["good"], live)])
     return session
 
 
@@ -222,12 +241,18 @@ def fade(cfg: Config, updates: int) -> float:
     return max(0.0, 1 - updates / cfg.prior_frames)
 
 
+def guarded_tensors(session: Session) -> list[torch.Tensor]:
+    """The tensors that the guard copies aside: the weights, then RMSProp's state tensors, in the optimizer's order
+    (the first update has no state yet: the weights alone)."""
+    opt = session.optimizer
+    params = [p for group in opt.param_groups for p in group["params"]]
+    return [p.detach() for p in params] + [t for p in params for t in opt.state[p].values() if torch.is_tensor(t)]
+
+
 def remember_good(session: Session) -> None:
     """Copy the weights and RMSProp's state (mean squares, momentum) aside, into the same buffers from the second
     frame on: what the guard restores."""
-    opt = session.optimizer
-    params = [p for group in opt.param_groups for p in group["params"]]
-    live = [p.detach() for p in params] + [t for p in params for t in opt.state[p].values() if torch.is_tensor(t)]
+    live = guarded_tensors(session)
     with torch.no_grad():
         if session.good is None or len(session.good[0]) != len(live):
             session.good = (live, [t.clone() for t in live])
@@ -241,7 +266,8 @@ def _update(session: Session, loss: torch.Tensor, value: float) -> str:
     problem = None
     if not math.isfinite(value):
         problem = "non-finite loss"
-    elif session.loss_mean is not None and session.frames_seen > 10 and value > cfg.spike_factor * session.loss_mean:
+    elif (cfg.spike_factor > 0 and session.loss_mean is not None and session.frames_seen > 10
+          and value > cfg.spike_factor * session.loss_mean):
         problem = f"loss spike ({value:.3g} > {cfg.spike_factor:g} x {session.loss_mean:.3g})"
     if problem is None:
         remember_good(session)

@@ -2,8 +2,11 @@
 import csv
 import json
 import math
+import os
+import signal
 import subprocess
 import sys
+import time
 
 import cv2
 import numpy as np
@@ -87,6 +90,17 @@ def test_overwrite_replaces_old_results(pair, tmp_path):
     assert osn_run(pair, tmp_path, "--repeat", "2", "--method", "sgbm", "--overwrite", *TINY) == 0
     assert sorted(p.name for p in (tmp_path / "disp").iterdir()) == ["000000.png", "000001.png"]
     assert json.loads((tmp_path / "summary.json").read_text())["frames"] == 2
+
+
+def test_save_every_and_video_out_choose_what_is_written(pair, tmp_path):
+    assert osn_run(pair, tmp_path / "a", "--repeat", "5", "--method", "sgbm", "--save-every", "2", *TINY) == 0
+    assert sorted(p.name for p in (tmp_path / "a" / "disp").iterdir()) == ["000000.png", "000002.png", "000004.png"]
+    video = cv2.VideoCapture(str(tmp_path / "a" / "disparity.mp4"))
+    assert video.get(cv2.CAP_PROP_FRAME_COUNT) == 5 and video.get(cv2.CAP_PROP_FPS) == 10     # images: 10 fps
+    assert osn_run(pair, tmp_path / "b", "--repeat", "2", "--method", "sgbm", "--save-every", "0", "--video-out",
+                   "none", *TINY) == 0
+    assert not list((tmp_path / "b" / "disp").iterdir()) and not (tmp_path / "b" / "disparity.mp4").exists()
+    assert len(read_rows(tmp_path / "b")) == 2
 
 
 def test_no_lstm_no_backprop_reach_the_config(pair, tmp_path):
@@ -194,3 +208,127 @@ def test_interrupt_keeps_the_frames_so_far(pair, tmp_path, monkeypatch):
     assert len(read_rows(tmp_path)) == 2
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["frames"] == 2 and summary["interrupted"] is True
+
+
+RANDOM_DOTS = ["--source", "random_dot", "--height", "64", "--width", "128", "--quiet"]
+
+
+@pytest.mark.parametrize("args, text", [
+    (["--frames", "-3"], "argument --frames: -3: must be at least 1"),
+    (["--lr", "nan"], "--lr nan: must be finite and above 0"),
+    (["--mu", "-1"], "--mu -1.0: must be finite and at least 0"),
+    (["--max-disp", "100000"], "--max-disp 100000: above the images' width (128 px)"),
+    (["--max-disp", "1000"], "--max-disp 1000: above the images' width (128 px)"),
+    (["--max-disp", "0"], "--max-disp 0: must be positive"),
+    (["--save-every", "-1"], "argument --save-every: -1: must be at least 0"),
+    (["--repeat", "two"], "argument --repeat: 'two': expected a whole number"),
+])
+def test_a_bad_value_is_one_line_and_exit_2(args, text, tmp_path, capsys):
+    assert main(["run", *RANDOM_DOTS, *args, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("osn: error: ") and "\n" not in err and text in err, err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    out = tmp_path_factory.mktemp("finished")
+    assert main(["run", "--source", "random_dot", "--frames", "2", *TINY, "--out", str(out)]) == 0
+    return out
+
+
+def test_resume_refuses_what_it_cannot_continue(finished, tmp_path, capsys):
+    edited = tmp_path / "edited"
+    edited.mkdir()
+    for name in ("metrics.csv", "checkpoint.pt"):
+        (edited / name).write_bytes((finished / name).read_bytes())
+    run = json.loads((finished / "run.json").read_text())
+    run["args"]["features"] = 8
+    (edited / "run.json").write_text(json.dumps(run))
+    (tmp_path / "sgbm").mkdir()
+    (tmp_path / "sgbm" / "run.json").write_text((finished / "run.json").read_text())
+    cases = [
+        (["--resume", str(tmp_path / "nothing")], "nothing: no run.json to resume from"),
+        (["--resume", str(tmp_path / "sgbm")], "sgbm: no checkpoint.pt to resume from"),
+        (["--resume", str(finished), "--lr", "0.001"], "drop --lr"),
+        (["--resume", str(finished), "--overwrite"], "drop --overwrite"),
+        (["--resume", str(edited)], "--features would change the checkpoint's architecture (features=32)"),
+        (["--resume", str(finished)], "no frames after the 2 that"),
+    ]
+    for args, text in cases:
+        assert main(["run", *args]) == 2, args
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("osn: error: ") and "\n" not in err and text in err, (args, err)
+
+
+def python_m_osn(*args):
+    """`python -m osn run ...` on one thread, so that every run of a comparison computes alike."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.Popen([sys.executable, "-m", "osn", "run", *args], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+
+
+STOPPED = ["--source", "random_dot", "--frames", "8", *TINY, "--checkpoint-every", "3"]
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    out = tmp_path_factory.mktemp("uninterrupted")
+    assert python_m_osn(*STOPPED, "--out", str(out)).wait(timeout=120) == 0
+    return read_rows(out)
+
+
+def without_seconds(rows):
+    return [{k: v for k, v in row.items() if k != "seconds"} for row in rows]
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_stopped_run_resumed_gives_the_rows_of_an_uninterrupted_one(uninterrupted, signum, code, tmp_path):
+    """The signal ends the frame in progress; the checkpoint and the summary are written; --resume alone continues
+    with the same rows, to the last digit, as the run that was not stopped."""
+    out = tmp_path / "out"
+    proc = python_m_osn(*STOPPED, "--out", str(out))
+    while len(read_rows(out) if (out / "metrics.csv").exists() else []) < 3:
+        assert proc.poll() is None, proc.stderr.read()
+        time.sleep(0.02)
+    proc.send_signal(signum)
+    assert proc.wait(timeout=60) == code
+    stopped = len(read_rows(out))
+    assert 3 <= stopped < len(uninterrupted)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] is True and summary["frames"] == stopped
+    assert f"interrupted after {stopped} frames" in proc.stderr.read()
+    assert python_m_osn("--resume", str(out)).wait(timeout=120) == 0
+    rows = read_rows(out)
+    assert without_seconds(rows) == without_seconds(uninterrupted)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames"] == summary["frames_seen"] == len(rows) and summary["interrupted"] is False
+    assert summary["mean"]["loss"] == pytest.approx(np.mean([float(r["loss"]) for r in rows]), rel=1e-6)
+    assert sorted(p.name for p in (out / "disp").iterdir()) == [f"{i:06d}.png" for i in range(len(rows))]
+    segments = [cv2.VideoCapture(str(out / name)).get(cv2.CAP_PROP_FRAME_COUNT)
+                for name in ("disparity.mp4", "disparity-2.mp4")]
+    assert segments == [stopped, len(rows) - stopped]
+
+
+def test_a_run_stopped_mid_frame_resumes_from_its_last_checkpoint(tmp_path, monkeypatch):
+    """An interrupt from inside a frame (or a kill) may leave the session half-updated, so the checkpoint stays at
+    its last --checkpoint-every save; the resumed run cuts metrics.csv back to it and plays the frames after it
+    again."""
+    import osn.cli
+    args = ["--source", "random_dot", "--frames", "5", *TINY, "--checkpoint-every", "2", "--video-out", "none"]
+    assert main(["run", *args, "--out", str(tmp_path / "whole")]) == 0
+    real = osn.cli.run_online
+
+    def interrupted_after_three(session, frames):
+        results = real(session, frames)
+        for _ in range(3):
+            yield next(results)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(osn.cli, "run_online", interrupted_after_three)
+    out = tmp_path / "stopped"
+    assert main(["run", *args, "--out", str(out)]) == 130
+    assert len(read_rows(out)) == 3 and torch.load(out / "checkpoint.pt", weights_only=False)["frames_seen"] == 2
+    monkeypatch.setattr(osn.cli, "run_online", real)
+    assert main(["run", "--resume", str(out), "--quiet"]) == 0
+    assert without_seconds(read_rows(out)) == without_seconds(read_rows(tmp_path / "whole"))

@@ -8,8 +8,10 @@ from .sceneflow import sceneflow
 from .sources import SPECS, open_source
 from .synthetic import CONDITIONS, driving, random_dot, seasons
 from .synthia import synthia
+from .video import LAYOUTS, StereoVideo
 
 __all__ = ["Frame", "FrameSequence", "resize_frame", "concat", "noc_from_disparity", "open_source", "SPECS",
            "random_dot", "driving", "seasons", "CONDITIONS", "repeat", "folder", "csv_list", "kitti_raw",
            "kitti_odometry", "kitti_stereo", "velodyne_disparity", "middlebury", "motorcycle", "sceneflow", "synthia",
-           "read_image", "read_disparity", "read_pfm", "write_pfm", "read_kitti_png", "write_kitti_png", "DataError"]
+           "read_image", "read_disparity", "read_pfm", "write_pfm", "read_kitti_png", "write_kitti_png", "DataError",
+           "StereoVideo", "LAYOUTS"]
