@@ -20,17 +20,21 @@ forward and backward seconds, GFLOP, the fraction of the measured matmul rate, a
 writes (its inputs, outputs and weights, a lower bound on its memory traffic) with the fraction of the measured
 memory bandwidth (a large tensor copy) that it achieves. "volume + first 3D conv" also states the MiB of the
 (2F, D/4+1, H/4, W/4) feature volumes that the reference path builds and the fast path never does.
+
+With --json FILE both tables (unrounded; the "of ..." columns as fractions) and the machine's figures (torch, device,
+threads, the matmul rate and the bandwidth) also go to FILE, in the shape that `osn report --speed FILE` reads
+(osn.report.write_speed).
 """
 from __future__ import annotations
 
 import argparse
 import concurrent.futures
 import datetime
-import math
 import multiprocessing
-import platform
 import resource
+import shlex
 import statistics
+import sys
 import time
 
 import numpy as np
@@ -43,6 +47,7 @@ from osn.data import Frame
 from osn.experiments import markdown
 from osn.loss import matching_prior_term, self_supervised_loss
 from osn.online import network_max_disp, remember_good, to_input
+from osn.report import cpu_name, write_speed
 from osn.volume import soft_argmin, volume_conv
 
 COLUMNS = ("size", "D", "mode", "s/frame", "frames/s", "peak memory (MiB)", "params", "GFLOP/frame", "GFLOP/s",
@@ -50,6 +55,10 @@ COLUMNS = ("size", "D", "mode", "s/frame", "frames/s", "peak memory (MiB)", "par
 PART_COLUMNS = ("size", "part", "forward s", "backward s", "GFLOP", "of matmul rate", "MiB in+out",
                 "of bandwidth")
 MODES = ("forward", "full", "full+reference", "full+prior", "mad", "every:4", "none", "full+amp")
+# how the tables print each column; --json keeps the values themselves ("of ..." columns as fractions)
+FORMATS = {"s/frame": "{:.4g}", "frames/s": "{:.4g}", "peak memory (MiB)": "{:.0f}", "params": "{:,}",
+           "GFLOP/frame": "{:.2f}", "GFLOP/s": "{:.2f}", "of matmul rate": "{:.1%}", "forward s": "{:.4f}",
+           "backward s": "{:.4f}", "GFLOP": "{:.2f}", "MiB in+out": "{:.0f}", "of bandwidth": "{:.1%}"}
 
 
 def random_dot_frames(n: int, *, height: int, width: int, disp: int, seed: int = 0):
@@ -67,11 +76,11 @@ def sync(device: str) -> None:
 
 def mode_config(cfg: Config, mode: str) -> Config:
     """The config of a row: adapt from the mode's name; +amp: bfloat16 autocast; +reference: Config.fast off (the
-    same computation by the reference path). The guard's spike test is off (its cost is not), so that no timed
+    same computation by the reference path). The guard's spike test is off (spike_factor 0), so that no timed
     update is skipped."""
     adapt, _, extra = mode.partition("+")
     return cfg.replace(adapt="none" if adapt == "forward" else adapt, amp=extra == "amp", fast=extra != "reference",
-                       spike_factor=math.inf)
+                       spike_factor=0.0)
 
 
 def steady(session: Session) -> Session:
@@ -247,18 +256,13 @@ def bandwidth(device: str, *, mib_size: int = 256) -> float:
 
 
 def device_name(device: str) -> str:
-    if device.startswith("cuda"):
-        return torch.cuda.get_device_name(torch.device(device))
-    try:
-        with open("/proc/cpuinfo") as f:
-            return next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        return platform.processor() or platform.machine()
+    return torch.cuda.get_device_name(torch.device(device)) if device.startswith("cuda") else cpu_name()
 
 
-def table(columns, rows) -> str:
-    """Rows of formatted cells as a Markdown table (osn.experiments.markdown)."""
-    return markdown([dict(zip(columns, r)) for r in rows], columns).rstrip("\n")
+def table(columns, rows: list[dict]) -> str:
+    """Rows of values as a Markdown table (osn.experiments.markdown), each cell in its column's FORMATS."""
+    return markdown([{c: FORMATS.get(c, "{}").format(row[c]) for c in columns} for row in rows],
+                    columns).rstrip("\n")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -270,6 +274,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--warmup", type=int, default=2, help="untimed frames before them")
     p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
     p.add_argument("--smallest", action="store_true", help="one tiny size (64x128, 4 frames, 1 warm-up): a test run")
+    p.add_argument("--json", metavar="FILE", help="also write both tables and the machine's figures here (the shape "
+                                                   "osn report --speed reads: osn.report.write_speed)")
     args = p.parse_args(argv)
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         p.error(f"--device {args.device}: torch sees no CUDA GPU")
@@ -294,19 +300,29 @@ def main(argv: list[str] | None = None) -> None:
         part_rows += [(f"{h}x{w}", *part) for part in breakdown(cfg, warmup=args.warmup)]
     peak, memory_rate = max(peak, matmul_rate(args.device)), bandwidth(args.device)  # the rate before or after
 
+    mode_table = [dict(zip(COLUMNS, (size, d, mode, r["seconds"], 1 / r["seconds"], r["memory"], r["params"],
+                                     r["flops"] / 1e9, r["flops"] / r["seconds"] / 1e9,
+                                     r["flops"] / r["seconds"] / peak))) for size, d, mode, r in rows]
+    part_table = [dict(zip(PART_COLUMNS, (size, name + (f" ({note})" if note else ""), fwd, bwd, flops / 1e9,
+                                          flops / (fwd + bwd) / peak, size_mib,
+                                          size_mib * 2 ** 20 / (fwd + bwd) / memory_rate)))
+                  for size, name, fwd, bwd, flops, size_mib, note in part_rows]
+    date = datetime.datetime.now().astimezone().isoformat(timespec="seconds")
     print(f"torch {torch.__version__}, {args.device}: {device_name(args.device)}, {torch.get_num_threads()} threads, "
-          f"{datetime.datetime.now().astimezone().isoformat(timespec='seconds')}")
+          f"{date}")
     print(f"float32 matmul (2048x2048 @ 2048x2048, the better of before and after the rows): "
           f"{peak / 1e9:.1f} GFLOP/s; "
           f"memory bandwidth (256 MiB copy): {memory_rate / 1e9:.1f} GB/s\n")
-    print(table(COLUMNS, [(size, str(d), mode, f"{r['seconds']:.4g}", f"{1 / r['seconds']:.4g}", f"{r['memory']:.0f}",
-                           f"{r['params']:,}", f"{r['flops'] / 1e9:.2f}", f"{r['flops'] / r['seconds'] / 1e9:.2f}",
-                           f"{r['flops'] / r['seconds'] / peak:.1%}") for size, d, mode, r in rows]))
+    print(table(COLUMNS, mode_table))
     print("\nWhere the full step's time goes (each part alone; forward + backward):\n")
-    print(table(PART_COLUMNS, [(size, name + (f" ({note})" if note else ""), f"{fwd:.4f}", f"{bwd:.4f}",
-                                f"{flops / 1e9:.2f}", f"{flops / (fwd + bwd) / peak:.1%}", f"{size_mib:.0f}",
-                                f"{size_mib * 2 ** 20 / (fwd + bwd) / memory_rate:.1%}")
-                               for size, name, fwd, bwd, flops, size_mib, note in part_rows]))
+    print(table(PART_COLUMNS, part_table))
+    if args.json:
+        machine = {"torch": torch.__version__, "device": args.device, "device name": device_name(args.device),
+                   "threads": torch.get_num_threads(), "float32 matmul GFLOP/s": peak / 1e9,
+                   "memory bandwidth GB/s": memory_rate / 1e9}
+        command = shlex.join(["python", "benchmarks/online_step.py", *(sys.argv[1:] if argv is None else argv)])
+        write_speed(args.json, title="One online step (benchmarks/online_step.py)", command=command, date=date,
+                    machine=machine, tables={"modes": (COLUMNS, mode_table), "parts": (PART_COLUMNS, part_table)})
 
 
 if __name__ == "__main__":

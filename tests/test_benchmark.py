@@ -1,4 +1,6 @@
 """The benchmarks' --smallest runs print their tables with every column and finite, consistent numbers."""
+import json
+import json
 import math
 import subprocess
 import sys
@@ -28,9 +30,21 @@ def number(text: str) -> float:
     return float(text.replace(",", "").rstrip("%"))
 
 
-def test_online_step_prints_the_modes_and_the_parts():
-    proc = subprocess.run([sys.executable, str(BENCHMARKS / "online_step.py"), "--smallest", "--threads", "2"],
-                          capture_output=True, text=True, timeout=300, check=True)
+def printed_as(cell: str, value) -> bool:
+    """The --json value is the printed cell: the same text, or the number to the cell's last digit (a % cell: the
+    fraction in percent)."""
+    if not isinstance(value, float):
+        return cell == value if isinstance(value, str) else cell.replace(",", "") == str(value)
+    text, scale = cell.replace(",", "").rstrip("%"), 100 if cell.endswith("%") else 1
+    step = 10.0 ** -len(text.partition(".")[2])
+    return float(text) == pytest.approx(value * scale, abs=0.5001 * step) or float(text) == pytest.approx(
+        value * scale, rel=5e-4)
+
+
+def test_online_step_prints_the_modes_and_the_parts(tmp_path):
+    proc = subprocess.run([sys.executable, str(BENCHMARKS / "online_step.py"), "--smallest", "--threads", "2",
+                           "--json", str(tmp_path / "step.json")], capture_output=True, text=True, timeout=300,
+                          check=True)
     assert proc.stdout.startswith("torch ") and "2 threads" in proc.stdout.splitlines()[0]
     modes, parts = tables(proc.stdout)
     assert list(modes[0]) == COLUMNS and list(parts[0]) == PART_COLUMNS
@@ -52,6 +66,14 @@ def test_online_step_prints_the_modes_and_the_parts():
     assert names[-1].startswith("RMSProp step")
     for r in parts:
         assert all(math.isfinite(number(r[k])) and number(r[k]) >= 0 for k in PART_COLUMNS[2:]), r
+    # --json: the same tables unrounded (osn report --speed reads them), the machine's rates beside them
+    result = json.loads((tmp_path / "step.json").read_text())
+    assert result["machine"]["float32 matmul GFLOP/s"] > 0 and result["machine"]["memory bandwidth GB/s"] > 0
+    assert "--smallest" in result["command"] and result["machine"]["threads"] == 2
+    for name, printed in (("modes", modes), ("parts", parts)):
+        table = result["tables"][name]
+        assert table["columns"] == list(printed[0]) and len(table["rows"]) == len(printed)
+        assert all(printed_as(r[k], v[k]) for r, v in zip(printed, table["rows"]) for k in r), name
 
 
 def test_adapt_modes_prints_error_and_speed_per_mode():
@@ -64,3 +86,37 @@ def test_adapt_modes_prints_error_and_speed_per_mode():
                                                                        ("driving", "none", "0")]
     for r in rows:
         assert all(math.isfinite(number(r[k])) for k in ("EPE", "bad-3px %", "s/frame", "frames/s")), r
+
+
+def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
+    out = tmp_path / "real.json"
+    proc = subprocess.run([sys.executable, str(BENCHMARKS / "real_scenes.py"), "--data", str(shared_data),
+                           "--height", "32", "--frames", "2", "--kitti-frames", "2", "--passes", "2",
+                           "--scenes", "tsukuba,kitti,dmb", "--threads", "2", "--json", str(out)],
+                          capture_output=True, text=True, timeout=300, check=True)
+    result = json.loads(out.read_text())
+    table = result["tables"]["real_scenes"]
+    assert set(result) >= {"title", "machine", "config"} and result["config"]["fields"]["height"] == 32
+    assert [r["scene"] for r in table["rows"]] == [r["scene"] for r in tables(proc.stdout)[0]]
+    kinds = {"kitti_raw": "kitti raw", "middlebury": "middlebury", "sceneflow": "sceneflow"}
+    assert {r["kind"] for r in table["rows"]} == {k for d, k in kinds.items() if (shared_data / d).is_dir()}
+    for r in table["rows"]:
+        assert list(r) == table["columns"] and r["size"].startswith("32x"), r
+        assert all(0 <= r[f"{m} {k}"] < math.inf for m in ("osn", "sgbm") for k in ("photo", "EPE", "bad-1 %")), r
+    frames = result["tables"]["kitti_frames"]["rows"]
+    assert [(f["pass"], f["frame"][-2:]) for f in frames] == [(1, "00"), (1, "01"), (2, "01"), (2, "00")][:len(frames)]
+
+
+def test_long_run_prints_memory_and_speed_at_the_start_and_the_end(tmp_path):
+    out = tmp_path / "long_run.json"
+    proc = subprocess.run([sys.executable, str(BENCHMARKS / "long_run.py"), "--frames", "4", "--height", "32",
+                           "--width", "64", "--threads", "1", "--checkpoint-every", "2", "--json", str(out)],
+                          capture_output=True, text=True, timeout=300, check=True)
+    [rows] = tables(proc.stdout)
+    assert [r["frames"] for r in rows] == ["1-1", "2-2", "3-3", "4-4"]
+    assert all(number(r["RSS (MiB)"]) > 10 and number(r["s/frame"]) > 0 for r in rows), rows
+    assert proc.stdout.strip().splitlines()[-1].startswith("start (frames 1-1): ")
+    result = json.loads(out.read_text())
+    assert len(result["rss_mib"]) == len(result["seconds"]) == 4 and result["threads"] == 1
+    assert result["start"] == result["windows"][0] and result["end"] == result["windows"][-1]
+    assert all(math.isfinite(v) and v > 0 for v in result["rss_mib"] + result["seconds"])
