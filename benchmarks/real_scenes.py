@@ -1,0 +1,188 @@
+"""One configuration scored on every real scene of the shared data at once, so that a change is judged on all of them.
+
+    python benchmarks/real_scenes.py --preset cpu --frames 100 --json out/real_scenes.json
+    python benchmarks/real_scenes.py --preset paper --set census=0.5 --scenes tsukuba,kitti --kitti-frames 10
+
+- KITTI raw drives (<data>/kitti_raw): osn learns online on each drive, played once (--passes 2: forward, then
+  backward). They carry no ground truth, so the scores are the photometric error (osn.experiments.
+  photometric_error) and, as a diagnostic that nothing learns from, EPE, bad-tau and D1 against a pseudo ground truth:
+  8-path SGBM at full resolution where its left and right maps agree (osn.baselines.sgbm_pseudo_gt). That pseudo
+  ground truth is SGBM's own, so it flatters SGBM and leaves out what SGBM cannot match. osn's row is the mean over
+  the last pass; a second table gives every frame.
+- Middlebury scenes with ground truth (<data>/middlebury) and SceneFlow pairs (<data>/sceneflow): each pair repeated
+  as a --frames video (§5.4's protocol, osn.experiments.scene_config: the scene's aspect ratio at --height and its
+  disparity range); osn's row is the mean over the last 10 % of the repeats, at the ground truth's size.
+SGBM (osn.baselines.sgbm at the network's input size) is scored on the same frames the same way.
+The table goes to stdout (Markdown) and, with --json, to a file: {"title", "machine", "config", "tables":
+{"real_scenes": {"columns", "rows"}, "kitti_frames": {...}}}.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import json
+import platform
+import time
+import types
+import typing
+from pathlib import Path
+
+import torch
+
+from osn.baselines import sgbm_pseudo_gt
+from osn.config import PRESETS, Config
+from osn.data import FrameSequence, middlebury, repeat, sceneflow
+from osn.experiments import kitti_sequences, markdown, plain, run_osn, run_sgbm, scene_config
+from osn.online import Session
+
+ROOT = Path(__file__).resolve().parents[1]
+KITTI_MAX_DISP = 192          # px at KITTI's full width: the usual search range on KITTI (nearer than ~2 m: none)
+METRICS = {"photo": "photo", "EPE": "epe", "bad-1 %": "bad1", "bad-3 %": "bad3", "D1 %": "d1"}
+COLUMNS = ["scene", "kind", "size", "frames", "ground truth"] + [f"{m} {k}" for m in ("osn", "sgbm")
+                                                                  for k in METRICS] + ["osn s/frame"]
+
+
+def parse_set(items: list[str]) -> dict:
+    """field=value pairs -> Config fields, each value parsed as its field's type (None: "none")."""
+    hints, out = typing.get_type_hints(Config), {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or name not in hints:
+            raise SystemExit(f"--set {item!r}: expected field=value with a field of osn.config.Config")
+        kind = hints[name]
+        if isinstance(kind, types.UnionType) or typing.get_origin(kind) is typing.Union:
+            if text.lower() == "none":
+                out[name] = None
+                continue
+            kind = next(t for t in typing.get_args(kind) if t is not type(None))
+        out[name] = text.lower() in ("1", "true", "yes") if kind is bool else kind(text)
+    return out
+
+
+def make_config(preset: str, changes: dict, height: int | None) -> Config:
+    if preset not in PRESETS:
+        raise SystemExit(f"--preset {preset!r}: not one of {', '.join(PRESETS)}")
+    cfg = PRESETS[preset].replace(**changes)
+    if height:
+        cfg = cfg.replace(height=height, width=cfg.width * height / cfg.height)
+        cfg = cfg.replace(**dict(zip(("height", "width"), cfg.nearest_size())))
+    return cfg
+
+
+def summary(run, *, last: int) -> dict:
+    """Each metric's mean over the run's last `last` frames."""
+    return {k: run.mean(key, -last) for k, key in METRICS.items()}
+
+
+def row(scene: str, kind: str, cfg: Config, frames: int, truth: str, osn_run, sgbm_run, *, last: int) -> dict:
+    mine, theirs = summary(osn_run, last=last), summary(sgbm_run, last=len(sgbm_run.rows))
+    return {"scene": scene, "kind": kind, "size": f"{cfg.height}x{cfg.width}", "frames": frames, "ground truth": truth,
+            **{f"osn {k}": v for k, v in mine.items()}, **{f"sgbm {k}": v for k, v in theirs.items()},
+            "osn s/frame": osn_run.mean("seconds")}
+
+
+def played(i: int, n: int) -> int:
+    """The frame shown at step i when an n-frame drive is played forward, then backward, and so on."""
+    return i % n if (i // n) % 2 == 0 else n - 1 - i % n
+
+
+def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted) -> tuple[list[dict], list[dict]]:
+    """Rows for each KITTI drive under path, and one row per frame and pass."""
+    rows, frame_rows = [], []
+    for name, seq in kitti_sequences(path):
+        if not wanted(f"kitti:{name}"):
+            continue
+        seq = seq.head(most) if most else seq
+        n, truth = len(seq), {}
+
+        def load(i: int, seq=seq, n=n, truth=truth):
+            k = played(i, n)
+            frame = seq[k]
+            if k not in truth:                                              # once per frame, not per pass
+                truth[k] = sgbm_pseudo_gt(frame, max_disp=KITTI_MAX_DISP)
+            return dataclasses.replace(frame, disp=truth[k][0], valid=truth[k][1], focal=None, baseline=None)
+
+        video = FrameSequence(passes * n, load)
+        osn_run = run_osn(Session.create(cfg), video, desc=f"{name} osn")
+        sgbm_run = run_sgbm(cfg, video.head(n), desc=f"{name} sgbm")
+        density = 100 * sum(float(valid.mean()) for _, valid in truth.values()) / n
+        rows.append(row(name, "kitti raw", cfg, passes * n, f"SGBM pseudo, {density:.0f} % of px", osn_run,
+                        sgbm_run, last=n))
+        for i, r in enumerate(osn_run.rows):
+            frame_rows.append({"scene": name, "pass": i // n + 1, "frame": r["name"], "osn loss": r["loss"],
+                               **{f"osn {k}": r.get(key) for k, key in METRICS.items()},
+                               **{f"sgbm {k}": sgbm_run.rows[played(i, n)].get(key) for k, key in METRICS.items()}})
+    return rows, frame_rows
+
+
+def repeated(kind: str, pairs, cfg: Config, frames: int, wanted) -> list[dict]:
+    """§5.4: each pair repeated as a video, osn's last 10 % against SGBM on the pair."""
+    rows = []
+    for pair in pairs:
+        if pair.disp is None or not wanted(f"{kind}:{pair.name}"):
+            continue
+        c = scene_config(cfg, pair)
+        osn_run = run_osn(Session.create(c), repeat(pair, frames), desc=f"{pair.name} osn")
+        rows.append(row(pair.name, kind, c, frames, "dense", osn_run, run_sgbm(c, [pair], desc=f"{pair.name} sgbm"),
+                        last=max(1, -(-frames // 10))))
+    return rows
+
+
+def machine(cfg: Config) -> dict:
+    gpu = torch.cuda.get_device_name(0) if cfg.device.startswith("cuda") and torch.cuda.is_available() else None
+    return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+            "python": platform.python_version(), "torch": torch.__version__, "device": cfg.device, "gpu": gpu,
+            "threads": torch.get_num_threads(),
+            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+
+
+def main(argv: list[str] | None = None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", type=Path, default=ROOT.parent / "shared" / "data", help="the shared data folder")
+    p.add_argument("--preset", default="cpu", help=f"one of {', '.join(PRESETS)}")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="a Config field (repeatable)")
+    p.add_argument("--frames", type=int, default=100, help="repeats of each Middlebury and SceneFlow pair")
+    p.add_argument("--height", type=int, help="network input height (default: the preset's); width: the preset's "
+                   "aspect on KITTI, each pair's own on the others")
+    p.add_argument("--passes", type=int, default=1, help="plays of each KITTI drive (forward, backward, ...)")
+    p.add_argument("--kitti-frames", type=int, help="the first N frames of each KITTI drive (default: all)")
+    p.add_argument("--scenes", default="", help="comma-separated substrings of kind:name (e.g. tsukuba,kitti); "
+                   "default: all")
+    p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
+    p.add_argument("--json", type=Path, help="write the tables and the run's settings here")
+    args = p.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    changes = parse_set(args.set)
+    cfg = make_config(args.preset, changes, args.height)
+    filters = [s.strip().lower() for s in args.scenes.split(",") if s.strip()]
+    wanted = lambda name: not filters or any(s in name.lower() for s in filters)  # noqa: E731
+    start = time.perf_counter()
+    rows, frame_rows = [], []
+    if (args.data / "kitti_raw").is_dir():
+        rows, frame_rows = kitti(args.data / "kitti_raw", cfg, passes=args.passes, most=args.kitti_frames,
+                                 wanted=wanted)
+    for kind, folder, reader in (("middlebury", "middlebury", middlebury), ("sceneflow", "sceneflow", sceneflow)):
+        if (args.data / folder).is_dir():
+            rows += repeated(kind, reader(args.data / folder), cfg, args.frames, wanted)
+    title = (f"osn ({args.preset} preset{', ' if changes else ''}{', '.join(args.set)}) on the real scenes of "
+             f"{args.data}: {args.frames} repeats per pair, KITTI {args.passes} pass(es)")
+    result = {"title": title, "machine": machine(cfg),
+              "config": {"preset": args.preset, "set": changes, "fields": dataclasses.asdict(cfg)},
+              "protocol": {"frames": args.frames, "passes": args.passes, "kitti_frames": args.kitti_frames,
+                           "height": cfg.height, "scenes": args.scenes, "kitti_pseudo_max_disp": KITTI_MAX_DISP,
+                           "seconds": time.perf_counter() - start},
+              "tables": {"real_scenes": {"columns": COLUMNS, "rows": rows},
+                         "kitti_frames": {"columns": list(frame_rows[0]) if frame_rows else [], "rows": frame_rows}}}
+    print(f"{title}\n{result['machine']['date']}, torch {torch.__version__}, {cfg.device}, "
+          f"{torch.get_num_threads()} threads, {result['protocol']['seconds']:.0f} s\n")
+    print(markdown(rows, COLUMNS), end="")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(plain(result), indent=2) + "\n")
+    return result
+
+
+if __name__ == "__main__":
+    main()
