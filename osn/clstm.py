@@ -18,8 +18,7 @@ class ConvLSTMCell(nn.Module):
         self.gates = Conv(2 * channels, 4 * channels, kernel, padding=kernel // 2)
         with torch.no_grad():  # forget gate biased open: memory is kept unless the input says otherwise
             self.gates.bias.zero_()
-            self.gates.bias[channels:2 * channels].fill_(1.0)
-        self.gates.keep_bias = True
+            self.gates.bias[channels:2 * channels].fill_(1.0)   # kept by osn.network.init_weights
         self.state: tuple[torch.Tensor, torch.Tensor] | None = None
 
     def reset(self) -> None:

@@ -13,9 +13,9 @@ def conv(cin: int, cout: int, *, stride: int = 1, relu: bool = True) -> nn.Seque
 class ResidualBlock(nn.Module):
     def __init__(self, channels: int):
         super().__init__()
+        # body.1.0 starts at zero (osn.network.init_weights): each block the identity (Goyal et al. 2017), so depth
+        # does not multiply the features' scale at random initialization
         self.body = nn.Sequential(conv(channels, channels), conv(channels, channels, relu=False))
-        self.body[1][0].zero_init = True  # each block starts as the identity (Goyal et al. 2017), so depth does not
-                                          # multiply the features' scale at random initialization
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.relu(x + self.body(x))
@@ -28,7 +28,7 @@ class FeatureNet(nn.Module):
     No normalization layer: with batch 1 and an online stream, BatchNorm statistics are those of one
     frame; each image is instead standardized per channel at the input, which also removes the global
     brightness and contrast changes of a new lighting condition. The output has unit RMS over its channels at
-    every pixel: without it the residual sum grew ~150x within 40 online steps."""
+    every pixel: without it the residual sum grows without bound in the first online steps."""
 
     def __init__(self, *, features: int = 32, layers: int = 18, scale: int = 4):
         super().__init__()

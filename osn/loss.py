@@ -11,24 +11,7 @@ import torch
 import torch.nn.functional as F
 
 from .config import Config
-
-
-def warp(source: torch.Tensor, disp: torch.Tensor, *, sign: int | torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Sample `source` at (x + sign * disp, y), bilinear and differentiable in `disp`.
-
-    sign=-1 rebuilds the left view from the right one with d_L; sign=+1 the right view from the left one with
-    d_R; a (B, 1, 1, 1) tensor of signs does both in one batch. Returns the warped image and a mask of pixels
-    whose source lies inside the image (§ "pixels that warp outside the image must not pull the loss").
-    `disp` may hold K disparities per pixel, (B, K, H, W): the image is then warped by each in one sampling, as
-    (B, C, K * H, W) with the k-th in rows k * H to (k + 1) * H, and the mask is (B, K, H, W).
-    """
-    b, _, h, w = source.shape
-    xs = torch.arange(w, device=disp.device, dtype=disp.dtype).view(1, 1, 1, w) + sign * disp
-    ys = torch.arange(h, device=disp.device, dtype=disp.dtype).view(1, 1, h, 1).expand_as(xs)
-    grid = torch.stack([2 * xs / (w - 1) - 1, 2 * ys / (h - 1) - 1], dim=-1).view(b, -1, w, 2)   # (B, K*H, W, 2)
-    warped = F.grid_sample(source, grid, mode="bilinear", padding_mode="border", align_corners=True)
-    inside = ((xs >= 0) & (xs <= w - 1)).to(source.dtype)
-    return warped, inside
+from .warp import warp
 
 
 def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -67,7 +50,7 @@ def _soft_sign(x: torch.Tensor) -> torch.Tensor:
 class _CensusDistance(torch.autograd.Function):
     """census_distance on the two padded grey images, forward and backward each one loop over the window's offsets:
     every tensor of the loop is one (B, 1, H, W) slice that stays in cache, where the window's (B, (2r+1)^2, H, W)
-    stack would not (3.4x the speed of autograd through an unfold at 4x3x256x304 on one thread, measured)."""
+    stack would not, which makes it several times faster than autograd through an unfold."""
 
     @staticmethod
     def forward(ctx, ga: torch.Tensor, gb: torch.Tensor, radius: int) -> torch.Tensor:
@@ -166,8 +149,8 @@ def matching_prior_term(cost: torch.Tensor, left: torch.Tensor, right: torch.Ten
     Why it is there: the warp of the soft-argmin disparity gives each pixel a gradient that only sees its
     neighbours, and once softmax(-c) is peaked on a wrong disparity that gradient vanishes. From random weights
     the net first learns the one disparity that is best on average (a bias, the same for every pixel), the softmax
-    saturates there, and the run stays at one disparity everywhere (measured: random-dot and Middlebury videos
-    both did this within 5-25 frames). The cross-entropy's gradient p - q does not vanish when p is wrong.
+    saturates there, and the run stays at one disparity everywhere (random-dot and Middlebury videos
+    both do this within a few tens of frames). The cross-entropy's gradient p - q does not vanish when p is wrong.
     """
     with torch.no_grad():
         levels = cost.shape[1]

@@ -3,7 +3,7 @@
 (osn.baselines), and osn's can (Config.fill_occlusions, off by default): the loss has nothing to say where a pixel
 has no match in the other view, so what the net predicts there is a guess, and the background's disparity is often a
 better one. It trusts the right map, though: where that is poor, pixels the right view does see fail the check too
-and are filled with the background's disparity (README, "What osn does where the paper is silent")."""
+and are filled with the background's disparity."""
 from __future__ import annotations
 
 import numpy as np

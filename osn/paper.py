@@ -33,9 +33,6 @@ KITTI_VO = [
     Reported("SPS-st", "Table 1 (tab:kitti_vo)", _kitti(0.060, 1.341, 5.521, 0.159, 4.970, 0.957)),
     Reported("Ours", "Table 1 (tab:kitti_vo)", _kitti(0.053, 0.540, 4.451, 0.137, 4.403, 0.959)),
 ]
-# §5.1, Figure 5 (fig:result_vo): D1_all of one sample KITTI VO frame
-KITTI_VO_SAMPLE_D1 = {"Ours": 3.44, "SPS-st": 5.61, "MC-CNN": 4.75, "DispNet": 25.98}
-
 # §5.3, Table 2 (tab:kitti_lstmvsconv), on the KITTI VO sequences of Table 1. The paper labels the first row
 # "Type-3 net (without LSTMs)" although its own type 3 is "with LSTMs on, without backprop"; kept as printed.
 ABLATION_KITTI = [
@@ -45,14 +42,10 @@ ABLATION_KITTI = [
     Reported("Type-4 net (with LSTMs)", "Table 2 (tab:kitti_lstmvsconv)",
              _kitti(0.053, 0.540, 4.451, 0.137, 4.403, 0.959)),
 ]
-# §5.3, Figure 8 (fig:lstmVSconv): the four types, curves only (no numbers)
-ABLATION_TYPES = {1: "no LSTM, no backprop (baseline)", 2: "no LSTM, backprop", 3: "LSTM, no backprop",
-                  4: "LSTM and backprop (full network)"}
 
 # §5.2, text and Figure 7 (fig:synthia_mae): MAE (px) over the first 250 frames of each condition of one video
 SYNTHIA_MAE = {"spring": 0.958, "dawn": 0.7991, "night": 1.2415}
 SYNTHIA_FRAMES_PER_CONDITION = 250
-SYNTHIA = [Reported("Ours", "§5.2 text (fig:synthia_mae)", {"epe": v}, note=c) for c, v in SYNTHIA_MAE.items()]
 
 # §5.4, Figure 9 (fig:result_mb): bad-pixel rate at 1 px (%), each pair repeated as a video
 MIDDLEBURY_BAD1 = {
@@ -62,9 +55,5 @@ MIDDLEBURY_BAD1 = {
 MIDDLEBURY = [Reported(method, "Figure 9 (fig:result_mb)", {"bad1": value}, note=scene)
               for scene, row in MIDDLEBURY_BAD1.items() for method, value in row.items()]
 
-# §5: the protocol
-INPUT_SIZE = (256, 512)            # "All images have been rescaled to 256x512"
-LEARNING_RATE = 1e-3               # "RMSProp optimizer with a constant learning rate of 0.001"
-SECONDS_PER_FRAME = (0.8, 1.6)     # on a GTX 1080Ti
-PRIME_FRAMES = "a few hundred"     # §5.1: "about 10 seconds video at 30fps"; Figure 4 (fig:inital), curves only
+# §5.1: the protocol
 KITTI_VO_SEQUENCES = 5             # §5.1: "we randomly select 5 KITTI VO sequences"

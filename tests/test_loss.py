@@ -5,8 +5,8 @@ import torch
 from osn import Config
 import pytest
 
-from osn.loss import (census_distance, data_term, matching_cost, self_supervised_loss, smoothness_term, view_loss,
-                      warp)
+from osn.loss import census_distance, data_term, matching_cost, self_supervised_loss, smoothness_term, view_loss
+from osn.warp import warp
 
 
 def shifted_pair(d=5, h=24, w=48, seed=0):

@@ -122,10 +122,11 @@ def test_fast_path_matches_the_reference_path():
 
 def test_convex_upsampler_starts_as_bilinear_and_keeps_a_constant_cost():
     import torch.nn.functional as F
-    from osn.network import ConvexUpsampler, init_weights
+    from osn.network import init_weights
+    from osn.upsample import ConvexUpsampler
     torch.manual_seed(0)
     up = ConvexUpsampler(8, 4)
-    up.apply(init_weights)
+    init_weights(up)
     cost, feats, image = torch.randn(2, 5, 6, 7), torch.randn(2, 8, 6, 7), torch.rand(2, 3, 24, 28)
     bilinear = F.interpolate(cost, size=(24, 28), mode="bilinear", align_corners=False)
     assert (up(cost, feats, image, image) - bilinear).abs().max() < 0.01 * cost.abs().max()   # the 1e-3 weight floor
@@ -141,7 +142,8 @@ def test_guided_upsampler_takes_an_edge_pixel_cost_from_the_cell_that_matches_it
     (disparity 12), so bilinear upsampling gives pixel 27, which is the right surface's (4), the left one's, or near
     it. With the guide on, the pixel takes its cost from the cell to its right, whose disparity matches it;
     away from the edge, where every cell around a pixel has the same disparity, the guide changes nothing."""
-    from osn.network import ConvexUpsampler, init_weights
+    from osn.network import init_weights
+    from osn.upsample import ConvexUpsampler
     torch.manual_seed(0)
     s, h, w, edge, near, far = 4, 6, 16, 27, 12, 4
     image = torch.rand(1, 3, h * s, w * s)
@@ -154,7 +156,7 @@ def test_guided_upsampler_takes_an_edge_pixel_cost_from_the_cell_that_matches_it
     disps = {}
     for guide in (0.0, 20.0):
         up = ConvexUpsampler(8, s, guide=guide)
-        up.apply(init_weights)
+        init_weights(up)
         disps[guide] = s * soft_argmin(up(cost, torch.randn(1, 8, h, w), image, other))[0, 0, 1:-1]
     assert (disps[20.0][:, edge] - far).abs().median() < 0.5
     assert (disps[0.0][:, edge] - far).abs().median() > 2

@@ -7,9 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-
-class DataError(ValueError):
-    """Bad input data: the message names the file or folder and what is wrong with it, on one line."""
+from ..errors import DataError
 
 
 def read_image(path) -> np.ndarray:

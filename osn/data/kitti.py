@@ -30,7 +30,7 @@ def _raw_drive(drive: Path, velodyne: bool) -> FrameSequence:
     calib_file = drive.parent / "calib_cam_to_cam.txt"
     calib = read_calib(calib_file, keys=("P_rect_02", "P_rect_03", "R_rect_00"))
     p2, p3 = (calib_matrix(calib, k, (3, 4), calib_file) for k in ("P_rect_02", "P_rect_03"))
-    focal, baseline = float(p2[0, 0]), float((p2[0, 3] - p3[0, 3]) / p2[0, 0])
+    focal, baseline = stereo_geometry(p2, p3)
     lefts, rights = list_files(drive / "image_02" / "data"), list_files(drive / "image_03" / "data")
     _same_count(drive, lefts, rights)
     annotated = drive / "proj_depth" / "groundtruth" / "image_02"
@@ -65,7 +65,7 @@ def kitti_odometry(seq_dir, *, velodyne: bool = True) -> FrameSequence:
     calib_file = seq_dir / "calib.txt"
     calib = read_calib(calib_file, keys=("P2", "P3"))
     p2, p3 = (calib_matrix(calib, k, (3, 4), calib_file) for k in ("P2", "P3"))
-    focal, baseline = float(p2[0, 0]), float((p2[0, 3] - p3[0, 3]) / p2[0, 0])
+    focal, baseline = stereo_geometry(p2, p3)
     lefts, rights = list_files(seq_dir / "image_2"), list_files(seq_dir / "image_3")
     _same_count(seq_dir, lefts, rights)
     scans = seq_dir / "velodyne"
@@ -115,7 +115,7 @@ def kitti_stereo(root, *, year: int | None = None, occ: bool = True) -> FrameSeq
         if calib_file.is_file():
             calib = read_calib(calib_file, keys=keys)
             p2, p3 = (calib_matrix(calib, k, (3, 4), calib_file) for k in keys)
-            focal, baseline = float(p2[0, 0]), float((p2[0, 3] - p3[0, 3]) / p2[0, 0])
+            focal, baseline = stereo_geometry(p2, p3)
         disp = valid = noc = None
         gt_file = (occ_dir if occ else noc_dir) / name
         if gt_file.is_file():
@@ -135,6 +135,12 @@ def read_velodyne(path) -> np.ndarray:
     if data.size % 4:
         raise DataError(f"{path}: {data.size} floats, not a multiple of 4 (x, y, z, reflectance)")
     return data.reshape(-1, 4)
+
+
+def stereo_geometry(p2: np.ndarray, p3: np.ndarray) -> tuple[float, float]:
+    """(focal length in px, baseline in m) of a rectified pair from its two 3x4 projection matrices (KITTI's
+    P_rect_02 and P_rect_03, or P2 and P3): P3's translation is -focal x baseline relative to P2's."""
+    return float(p2[0, 0]), float((p2[0, 3] - p3[0, 3]) / p2[0, 0])
 
 
 def velodyne_disparity(points: np.ndarray, projection: np.ndarray, *, shape, focal: float,
