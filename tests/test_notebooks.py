@@ -223,7 +223,7 @@ def test_sceneflow_stands_in_with_driving(tmp_path):
 def test_additions_steps_from_the_paper_to_osn(tmp_path):
     from osn.config import ADDITIONS, METHODS as FIELDS
 
-    metrics = execute("additions", tmp_path / "additions", frames=2, height=32, width=64)
+    metrics = execute("additions", tmp_path / "additions", frames=2, height=32, width=64, steps="cumulative,alone")
     steps = list(metrics["steps"])
     assert steps[0] == "paper" and metrics["steps"]["paper"] == {}
     cumulative = [s for s in steps if "+" in s]
