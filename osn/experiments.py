@@ -423,7 +423,9 @@ def addition_verdicts(bad1: dict[str, dict[str, float]], steps: dict[str, dict])
 
     def step_of(name: str, kind: str) -> str | None:
         found = [s for s in steps if (s.endswith(f"+ {name}") if kind == "cumulative" else s == f"{name} alone")]
-        return found[0] if found else step_of(name, "cumulative") if kind == "alone" else None
+        if not found and kind == "alone" and name == names[0]:   # the first addition alone is its cumulative step
+            return step_of(name, "cumulative")
+        return found[0] if found else None
 
     for i, name in enumerate(names):
         chosen_on = set(ADDITIONS[name][1])

@@ -194,6 +194,10 @@ def test_additions_go_from_the_paper_to_osn_and_the_rule_counts_only_held_out_sc
     assert verdict[names[0], "alone"]["helps on"] == 1                           # alone, the first is its own step
     bad1[cumulative[0]]["Cones"] = 1.0
     assert ex.addition_verdicts(bad1, steps)[0]["verdict"] == "keep"
+    # with the cumulative steps only, an addition alone is not measured, so it has no row (but the first, its step)
+    only = ex.addition_steps("cumulative")
+    kinds = {(v["addition"], v["as"]) for v in ex.addition_verdicts({s: bad1[s] for s in only}, only)}
+    assert kinds == {(a, "cumulative") for a in names} | {(names[0], "alone")}
 
 
 def test_figures_return_their_artists():
