@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from osn.cli import parser, run
-from osn.experiments import markdown
+from osn.experiments import markdown, plain, table_record
 
 COLUMNS = ("frames", "RSS (MiB)", "s/frame")
 
@@ -93,9 +93,20 @@ def main(argv: list[str] | None = None) -> None:
     print(f"start (frames {start['frames']}): {start['RSS (MiB)']:.1f} MiB, {start['s/frame']:.4f} s/frame; "
           f"end (frames {end['frames']}): {end['RSS (MiB)']:.1f} MiB, {end['s/frame']:.4f} s/frame")
     if args.json:
-        Path(args.json).write_text(json.dumps({
-            "frames": args.frames, "size": [args.height, args.width], "threads": torch.get_num_threads(),
-            "torch": torch.__version__, "start": start, "end": end, "windows": table, **curves}, indent=1) + "\n")
+        record = speed_record(curves, size=(args.height, args.width), threads=torch.get_num_threads(),
+                              date=datetime.datetime.now().astimezone().isoformat(timespec="seconds"))
+        Path(args.json).write_text(json.dumps(plain(record), indent=1) + "\n")
+
+
+def speed_record(curves: dict[str, list[float]], *, size, threads: int, date: str) -> dict:
+    """The run as a speed file of osn report (osn.report.read_speed: title, machine, tables), with the start and end
+    windows and the per-frame curves beside them."""
+    table = windows(curves)
+    return {"title": f"Long run: {len(curves['seconds'])} frames of random dots at {size[0]}x{size[1]}",
+            "command": "python benchmarks/long_run.py " + " ".join(sys.argv[1:]), "date": date,
+            "machine": {"torch": torch.__version__, "device": "cpu", "threads": threads},
+            "tables": {"windows": table_record(table, COLUMNS)}, "threads": threads,
+            "start": table[0], "end": table[-1], **curves}
 
 
 if __name__ == "__main__":

@@ -118,5 +118,6 @@ def test_long_run_prints_memory_and_speed_at_the_start_and_the_end(tmp_path):
     assert proc.stdout.strip().splitlines()[-1].startswith("start (frames 1-1): ")
     result = json.loads(out.read_text())
     assert len(result["rss_mib"]) == len(result["seconds"]) == 4 and result["threads"] == 1
-    assert result["start"] == result["windows"][0] and result["end"] == result["windows"][-1]
+    table = result["tables"]["windows"]
+    assert result["start"] == table["rows"][0] and result["end"] == table["rows"][-1] and result["title"]
     assert all(math.isfinite(v) and v > 0 for v in result["rss_mib"] + result["seconds"])
