@@ -12,15 +12,12 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import math
 
 import torch
-from tqdm import tqdm
 
-from osn import Config, Session, run_online
+from osn import Config, Session, record, run_online
 from osn.data import open_source
-from osn.experiments import markdown
-from osn.metrics import column_means
+from osn.record import markdown
 
 COLUMNS = ("source", "mode", "EPE", "bad-3px %", "EPE last 10%", "bad-3px last 10%", "s/frame", "frames/s",
            "updates")
@@ -32,10 +29,11 @@ def run_mode(source: str, mode: str, *, frames: int, height: int, width: int, se
     count = frames // 3 if source == "seasons" else frames
     video = open_source(source, frames=count, height=height, width=width, seed=seed)
     session = Session.create(cfg)
-    rows = [{"epe": r.metrics.get("epe", math.nan), "bad3": r.metrics.get("bad3", math.nan), "seconds": r.seconds}
-            for r in tqdm(run_online(session, video), total=len(video), desc=f"{source} {mode}", leave=False)]
-    tail = rows[-max(1, len(rows) // 10):]
-    whole, last = column_means(rows), column_means(tail)
+    with record.Recorder(total=len(video), desc=f"{source} {mode}") as recorder:
+        for r in run_online(session, video):
+            recorder.add(record.frame_row(r))
+    keys = ("epe", "bad3", "seconds")
+    whole, last = record.means(recorder.rows, keys), record.means(record.last(recorder.rows), keys)
     return {"source": source, "mode": mode, "EPE": whole["epe"], "bad-3px %": whole["bad3"],
             "EPE last 10%": last["epe"], "bad-3px last 10%": last["bad3"], "s/frame": whole["seconds"],
             "frames/s": 1 / whole["seconds"], "updates": session.updates}

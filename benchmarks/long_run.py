@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from osn.cli import parser, run
-from osn.experiments import markdown, plain, table_record
+from osn.record import markdown, plain, table_record
 
 COLUMNS = ("frames", "RSS (MiB)", "s/frame")
 

@@ -5,7 +5,7 @@ the full step's time goes.
 
 Two Markdown tables. The first has a row per size and mode: "forward" (prediction only, no autograd), "full"
 (the paper's update of every weight, once the start-up aids, the matching prior and the coarse levels of the loss
-pyramid, have faded out after Config.prior_frames updates: the steady state), "full+reference" (the same by the
+pyramid, have faded out after Config.startup_frames updates: the steady state), "full+reference" (the same by the
 reference path, Config.fast off: the feature volume built and convolved, contiguous layout), "full+prior" (the
 first frames, while the aids are on: the prior costs a full-resolution warping-error volume), "mad" (one block per
 frame), "every:4", "none" (prediction and loss), and "full+amp" (bfloat16 autocast). Seconds are the mean over the
@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import dataclasses
 import datetime
 import multiprocessing
 import resource
@@ -37,15 +38,14 @@ import statistics
 import sys
 import time
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 from torch.utils.flop_counter import FlopCounterMode
 
 from osn import Config, Session, run_online
-from osn.data import Frame
-from osn.experiments import markdown
-from osn.loss import matching_prior_term, self_supervised_loss
+from osn.data import random_dot
+from osn.record import markdown
+from osn.loss import LossWeights, matching_prior_term, self_supervised_loss
 from osn.online import network_max_disp, remember_good, to_input
 from osn.report import cpu_name, write_speed
 from osn.volume import soft_argmin, volume_conv
@@ -61,12 +61,12 @@ FORMATS = {"s/frame": "{:.4g}", "frames/s": "{:.4g}", "peak memory (MiB)": "{:.0
            "backward s": "{:.4f}", "GFLOP": "{:.2f}", "MiB in+out": "{:.0f}", "of bandwidth": "{:.1%}"}
 
 
-def random_dot_frames(n: int, *, height: int, width: int, disp: int, seed: int = 0):
-    """Random-dot pairs of constant disparity `disp` (right[x] = left[x + disp]); new dots every frame."""
-    rng = np.random.default_rng(seed)
-    for i in range(n):
-        dots = np.repeat((rng.random((height, width + disp, 1)) < 0.5).astype(np.float32), 3, axis=2)
-        yield Frame(left=dots[:, :width], right=dots[:, disp:], name=f"{i:06d}")
+def random_dot_frames(n: int, cfg: Config, *, seed: int = 0) -> list:
+    """n frames of osn's random-dot video at cfg's size, without their ground truth: the step is timed, not the
+    metrics."""
+    video = random_dot(frames=n, height=cfg.height, width=cfg.width, max_disp=network_max_disp(cfg, cfg.width),
+                       seed=seed)
+    return [dataclasses.replace(f, disp=None, valid=None, noc=None) for f in video]
 
 
 def sync(device: str) -> None:
@@ -85,7 +85,7 @@ def mode_config(cfg: Config, mode: str) -> Config:
 
 def steady(session: Session) -> Session:
     """The session as after its start: the start-up aids (matching prior, coarse loss levels) faded out."""
-    session.updates = session.cfg.prior_frames
+    session.updates = session.cfg.startup_frames
     return session
 
 
@@ -104,7 +104,7 @@ def measure_row(cfg: Config, mode: str, frames: int, warmup: int, threads: int |
     if not mode.endswith("+prior"):
         steady(session)
     d = network_max_disp(cfg, cfg.width)
-    video = list(random_dot_frames(warmup + frames, height=cfg.height, width=cfg.width, disp=d // 2))
+    video = random_dot_frames(warmup + frames, cfg)
     if cfg.device.startswith("cuda"):
         torch.cuda.reset_peak_memory_stats()
     if mode == "forward":
@@ -125,7 +125,7 @@ def measure_row(cfg: Config, mode: str, frames: int, warmup: int, threads: int |
         seconds = [r.seconds for r in results]
         n = cycle(cfg, session)
         with FlopCounterMode(display=False) as counter:
-            list(run_online(session, random_dot_frames(n, height=cfg.height, width=cfg.width, disp=d // 2, seed=1)))
+            list(run_online(session, random_dot_frames(n, cfg, seed=1)))
         flops = counter.get_total_flops() / n
     if cfg.device.startswith("cuda"):
         memory = torch.cuda.max_memory_allocated() / 2 ** 20
@@ -181,7 +181,7 @@ def breakdown(cfg: Config, *, warmup: int) -> list[tuple[str, float, float, floa
     (part, forward s, backward s, FLOP of forward + backward, MiB in+out, note)."""
     session = steady(Session.create(cfg))
     d = network_max_disp(cfg, cfg.width)
-    video = list(random_dot_frames(warmup + 1, height=cfg.height, width=cfg.width, disp=d // 2))
+    video = random_dot_frames(warmup + 1, cfg)
     list(run_online(session, video[:warmup]))
     model, dev = session.model, cfg.device
     left, right = to_input(video[-1].left, cfg), to_input(video[-1].right, cfg)
@@ -218,7 +218,7 @@ def breakdown(cfg: Config, *, warmup: int) -> list[tuple[str, float, float, floa
         ("upsampling (bilinear) + soft-argmin", lambda c: model.scale * soft_argmin(
             F.interpolate(c, size=left.shape[2:], mode="bilinear", align_corners=False)), (cost,), [], ""),
         ("loss (photometric + smoothness)", lambda dl, dr: self_supervised_loss(
-            left, right, {"disp_left": dl, "disp_right": dr}, cfg, fade=0.0)[0],
+            left, right, {"disp_left": dl, "disp_right": dr}, LossWeights.of(cfg), fade=0.0)[0],
          (out["disp_left"], out["disp_right"]), [], "both views"),
         ("matching prior (first frames only)", lambda c: matching_prior_term(
             c, left, right, temperature=cfg.prior_temperature, step=cfg.scale), (out["cost"],), [], ""),

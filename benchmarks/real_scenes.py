@@ -33,7 +33,8 @@ import torch
 from osn.baselines import sgbm_pseudo_gt
 from osn.config import PRESETS, Config
 from osn.data import FrameSequence, middlebury, repeat, sceneflow
-from osn.experiments import kitti_sequences, markdown, plain, run_osn, run_sgbm, scene_config
+from osn.experiments import kitti_sequences, run_osn, run_sgbm, scene_config
+from osn.record import markdown, plain
 from osn.online import Session
 
 ROOT = Path(__file__).resolve().parents[1]

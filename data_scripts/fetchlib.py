@@ -1,7 +1,10 @@
 """What the data scripts share: the command line, downloads that resume, unpacks that are never left half-done,
 streaming a subset out of a tar, the sizes the sites publish, and the layout printed at the end.
 
-Standard library (urllib, zipfile, tarfile) plus tqdm; nothing is downloaded twice.
+Standard library (urllib, zipfile, tarfile) plus tqdm; nothing is downloaded twice. Not pooch (the fetcher that
+scikit-image can use): pooch fetches whole files into its cache and unpacks them afterwards, while these datasets are
+archives of many GB of which the scripts take a part (KITTI's raw drives, one Monkaa scene streamed out of a tar),
+and a download cut off after hours has to resume from its last byte (HTTP Range), which pooch does not do.
 """
 from __future__ import annotations
 

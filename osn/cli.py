@@ -9,12 +9,10 @@ colour video as the next segment (disparity.mp4, then disparity-2.mp4, ...) and 
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import datetime
 import itertools
 import json
-import math
 import os
 import signal
 import sys
@@ -22,24 +20,33 @@ import threading
 import types
 import typing
 import warnings
-from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 
 import cv2
 import numpy as np
 import torch
-from tqdm import tqdm
 
 import osn
-from . import report
+
+from . import record, report
 from .baselines import run_sgbm, sgbm
+from .checkpoint import checkpoint_config, load_checkpoint, save_checkpoint
 from .config import ARCHITECTURE, PRESETS, Config, field_help
-from .data import (LAYOUTS, SPECS, DataError, FrameSequence, StereoVideo, folder, open_source, repeat, resize_frame,
-                   write_kitti_png)
-from .errors import OsnError, UsageError
-from .metrics import column_means
-from .online import FrameResult, Session, load_checkpoint, network_max_disp, run_online, save_checkpoint
+from .data import (
+    LAYOUTS,
+    SPECS,
+    DataError,
+    FrameSequence,
+    StereoVideo,
+    folder,
+    open_source,
+    repeat,
+    resize_frame,
+    write_kitti_png,
+)
+from .errors import NoGPU, OsnError, UsageError
+from .online import FrameResult, Session, network_max_disp, run_online
 from .plot import colorize_disparity
 
 RUN, CHECKPOINT, VIDEO = "run.json", "checkpoint.pt", "disparity.mp4"
@@ -55,6 +62,15 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message):
         raise UsageError(message)
+
+    def exit(self, status=0, message=None):     # after --help: return the status from main, exit nowhere below it
+        if message:
+            print(message, end="", file=sys.stderr)
+        raise Done(status)
+
+
+class Done(Exception):
+    """The command line asked for nothing to run (--help)."""
 
 
 def count(minimum: int):
@@ -151,8 +167,8 @@ def main(argv: list[str] | None = None) -> int:
             warnings.showwarning = show_warning
             args = parser().parse_args(argv)
             return report.main(args) if args.command == "report" else run(args)
-    except SystemExit as e:  # argparse's --help
-        return int(e.code or 0)
+    except Done as e:
+        return int(e.args[0] or 0)
     except OsnError as e:   # bad usage or data (UsageError, DataError, ...): one line
         print(f"osn: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
@@ -186,29 +202,20 @@ def run(args: argparse.Namespace, *, on_frame: Callable[[FrameResult], None] | N
     results = run_online(session, watched) if session else run_sgbm(cfg, watched)
     video = DisparityVideo(next_segment(out), fps=fps or FOLDER_FPS, side=args.video_out == "side") \
         if args.video_out != "none" else None
-    metrics, writer = open_metrics(out / "metrics.csv", done if resumed else None)
-    recent, played, last, failure, whole = deque(maxlen=10), done, None, None, True
-    bar = tqdm(total=total and done + total, initial=done, unit="frame", disable=args.quiet, dynamic_ncols=True)
-    with metrics, Stop() as stop:
+    played, last, failure, whole = done, None, None, True
+    recorder = record.Recorder(out / "metrics.csv", total=total, keep=done if resumed else None, quiet=args.quiet)
+    with recorder, Stop() as stop:
         try:
             for r in results:
                 r = dataclasses.replace(r, index=done + r.index)
                 if args.save_every and r.index % args.save_every == 0:
                     write_kitti_png(out / "disp" / f"{r.index:06d}.png", r.disp)
-                row = metrics_row(r, with_loss=session is not None)
-                if writer is None:
-                    writer = csv.DictWriter(metrics, fieldnames=list(row), restval="", extrasaction="ignore")
-                    writer.writeheader()
-                writer.writerow(row)
-                metrics.flush()
+                recorder.add(record.frame_row(r, loss=session is not None))
                 if video:
                     video.write(r.disp, watched.frame.left, vmax=cfg.max_disp or r.disp.shape[1] / 4)
                 if session and args.checkpoint_every and (r.index + 1) % args.checkpoint_every == 0:
                     save_checkpoint(session, out / CHECKPOINT)
-                recent.append(row)
                 played, last = r.index + 1, r.disp
-                bar.update()
-                bar.set_postfix(fps=f"{1 / max(r.seconds, 1e-9):.2f}", **running_loss(recent))
                 if on_frame:
                     on_frame(r)
                 if stop.signum:
@@ -218,7 +225,6 @@ def run(args: argparse.Namespace, *, on_frame: Callable[[FrameResult], None] | N
         except DataError as e:  # a frame that fails to load midway: keep the frames before it, then report it
             failure = e
         finally:
-            bar.close()
             if video:
                 video.close()
     code = 128 + (stop.signum or signal.SIGINT) if stop.signum or not whole else 0
@@ -233,7 +239,7 @@ def run(args: argparse.Namespace, *, on_frame: Callable[[FrameResult], None] | N
             save_checkpoint(session, out / CHECKPOINT)
             if args.save_checkpoint:
                 save_checkpoint(session, args.save_checkpoint)
-    write_summary(out / "summary.json", read_rows(out / "metrics.csv"), cfg=cfg, method=args.method,
+    write_summary(out / "summary.json", record.read_csv(out / "metrics.csv"), cfg=cfg, method=args.method,
                   session=session, interrupted=code != 0)
     if failure is not None:
         raise failure
@@ -350,33 +356,10 @@ def write_run(path: Path, args, *, frames_seen_before: int) -> None:
                                indent=2) + "\n")
 
 
-def open_metrics(path: Path, done: int | None):
-    """metrics.csv opened to write on and its writer (None until the first row names the columns): new, or for a
-    resumed run (done: the checkpoint's frame count) the earlier run's, cut back to its first `done` rows (a run
-    killed after its last checkpoint wrote rows that the resumed run writes again)."""
-    if done is None:
-        return open(path, "w", newline=""), None
-    header, *rows = read_table(path) or [[]]
-    if len(rows) < done:
-        raise UsageError(f"{path}: {len(rows)} rows, but the checkpoint is at frame {done}")
-    if len(rows) > done:
-        with open(path, "w", newline="") as f:
-            csv.writer(f).writerows([header, *rows[:done]])
-    f = open(path, "a", newline="")
-    return f, csv.DictWriter(f, fieldnames=header, restval="", extrasaction="ignore") if header else None
 
 
-def read_table(path: Path) -> list[list[str]]:
-    if not path.is_file():
-        return []
-    with open(path, newline="") as f:
-        return list(csv.reader(f))
 
 
-def read_rows(path: Path) -> list[dict]:
-    """metrics.csv's rows, the numbers as floats (nan where empty): the whole run's, resumed or not."""
-    with open(path, newline="") as f:
-        return [{k: v if k in TEXT_COLUMNS else float(v or "nan") for k, v in row.items()} for row in csv.DictReader(f)]
 
 
 def check_out(args) -> Path:
@@ -404,7 +387,7 @@ def configure(args) -> tuple[Config, dict | None]:
     if args.checkpoint:
         if args.method != "osn":
             raise UsageError("--checkpoint: only --method osn learns; sgbm has no checkpoint")
-        saved = read_checkpoint_config(args.checkpoint)
+        saved = checkpoint_config(args.checkpoint)
         if changed := saved.architecture_changes(flags):
             raise UsageError(f"{args.checkpoint}: --{changed[0].replace('_', '-')} would change the checkpoint's "
                              f"architecture ({changed[0]}={getattr(saved, changed[0])}); drop the flag")
@@ -414,29 +397,12 @@ def configure(args) -> tuple[Config, dict | None]:
         raise UsageError("--save-checkpoint: only --method osn learns; sgbm has no checkpoint")
     if args.save_checkpoint and not Path(args.save_checkpoint).resolve().parent.is_dir():
         raise UsageError(f"{args.save_checkpoint}: its folder does not exist")
-    if cfg.device.startswith("cuda") and not torch.cuda.is_available():
-        raise UsageError(f"device {cfg.device!r} (from --preset, --device or the checkpoint): torch sees no CUDA "
-                         "GPU; pass --device cpu")
-    if (cfg.height, cfg.width) != (near := cfg.nearest_size()):
-        raise UsageError(f"--height {cfg.height} --width {cfg.width}: the network takes multiples of {4 * cfg.scale}; "
-                         f"nearest valid size: --height {near[0]} --width {near[1]}")
-    return cfg, overrides
-
-
-def read_checkpoint_config(path) -> Config:
-    if not Path(path).is_file():
-        raise UsageError(f"{path}: no such checkpoint file")
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
-        missing = {"config", "model", "optimizer", "lstm", "frames_seen"} - set(ckpt)
-    except Exception as e:  # any failure to unpickle means the same thing to the user
-        raise UsageError(f"{path}: not an osn checkpoint ({type(e).__name__})") from None
-    if missing:
-        raise UsageError(f"{path}: not an osn checkpoint (lacks {', '.join(sorted(missing))})")
-    try:
-        return Config(**ckpt["config"])
-    except TypeError as e:
-        raise UsageError(f"{path}: not an osn checkpoint of this version ({e})") from None
+        return cfg.runnable(" (from --preset, --device or the checkpoint)"), overrides
+    except NoGPU:
+        raise
+    except UsageError as e:     # "height H width W: ..." as flags
+        raise UsageError(str(e).replace("height ", "--height ").replace("width ", "--width ")) from None
 
 
 def open_frames(args, cfg: Config, *, skip: int = 0):
@@ -516,33 +482,21 @@ def check_first_frame(frame, cfg: Config) -> None:
                           "at negative disparity; for a video, --swap puts the right view first", stacklevel=2)
 
 
-def metrics_row(r: FrameResult, *, with_loss: bool) -> dict:
-    loss = {"loss": r.loss, **{f"loss_{k}": v for k, v in r.parts.items()}} if with_loss else {}
-    return {"frame": r.index, "name": r.name, **loss, "status": r.status, "seconds": r.seconds, **r.metrics}
 
 
-def running_loss(recent) -> dict:
-    losses = [row["loss"] for row in recent if math.isfinite(row.get("loss", math.nan))]
-    return {"loss": f"{np.mean(losses):.4f}"} if losses else {}
 
 
-def means(rows: list[dict]) -> dict[str, float | None]:
-    """Mean of the finite values of every numeric column but the frame index (None where there is none: JSON)."""
-    return {k: v if math.isfinite(v) else None for k, v in column_means(rows).items()}
 
 
 def write_summary(path: Path, rows: list[dict], *, cfg: Config, method: str, session, interrupted: bool) -> None:
-    last = rows[-max(1, math.ceil(len(rows) / 10)):] if rows else []
+    """summary.json: the rows' means (osn.record.summary) and what made them."""
     device = cfg.device if method == "osn" else "cpu (OpenCV)"
     if method == "osn" and device.startswith("cuda"):
         device = f"{device} ({torch.cuda.get_device_name(torch.device(device))})"
-    summary = {
-        "frames": len(rows), "method": method, "interrupted": interrupted,
-        "mean": means(rows), "mean_last_10pct": means(last),
-        "frames_seen": session.frames_seen if session else None,
+    record.write_summary(path, rows, {
+        "method": method, "interrupted": interrupted, "frames_seen": session.frames_seen if session else None,
         "config": dataclasses.asdict(cfg),
         "versions": {"osn": osn.__version__, "torch": torch.__version__, "numpy": np.__version__,
                      "opencv": cv2.__version__},
         "device": device, "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
-    }
-    path.write_text(json.dumps(summary, indent=2) + "\n")
+    })

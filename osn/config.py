@@ -12,7 +12,7 @@ import inspect
 import re
 from dataclasses import dataclass
 
-from .errors import UsageError
+from .errors import NoGPU, UsageError
 
 
 @dataclass
@@ -27,19 +27,16 @@ class Config:
     upsample: str = "convex"        # osn: cost to H x W by a learned convex upsampler (RAFT): sharp edges; or bilinear
     # the prediction
     upsample_guide: float = 20.0    # osn: upsampler's cell logits minus this x their warping error (edge side); 0: off
-    argmin_radius: int = 0          # paper silent: soft-argmin over the levels this near the likeliest; 0: all (§3.4)
-    fill_occlusions: bool = False   # paper silent: pixels failing the left-right check filled from the background
     # the loss (§4.2)
     mu: float = 0.05                # §4.2: weight of the regularization term
     lambda1: float = 0.8            # §4.2: SSIM weight
     lambda2: float = 0.1            # §4.2: L1 + gradient weight
     census: float = 0.5             # osn: soft census distance (UnFlow) in the data term: faint texture counts; 0: off
     loss_scales: int = 4            # osn: photometric loss on a pyramid of this many levels: a longer reach; 1: off
-    loss_scales_kept: int = 2       # osn: the pyramid's levels that stay; the coarser ones fade out over prior_frames
-    lr_consistency: float = 0.0     # paper silent: weight of |d_L - warp(d_R)|, from the right-to-left volume; 0: off
+    loss_scales_kept: int = 2       # osn: the pyramid's levels that stay; the coarser ones fade out over startup_frames
     matching_prior: float = 0.1     # osn: cross-entropy to a block matcher's costs, against one disparity everywhere
     prior_temperature: float = 0.02 # osn: its temperature, in units of the warping error (images in [0, 1])
-    prior_frames: int = 100         # osn: the start-up aids fade out linearly over this many updates (0: never)
+    startup_frames: int = 100       # osn: the start-up aids (prior, coarse levels) fade over these updates; 0: never
     # the online learning (§4.1, §5)
     adapt: str = "full"             # §4.1: full (all weights every frame); cheaper: mad, every:K, none (osn.online)
     lr: float = 5e-4                # osn: 5e-4 with momentum 0.5, the same step along a steady gradient; §5: 1e-3
@@ -69,8 +66,8 @@ class Config:
             raise UsageError(f"loss_scales_kept {self.loss_scales_kept}: at least 1 level stays")
         positive = ("height", "width", "features", "feature_layers", "scale", "match_channels", "lstm_kernel",
                     "loss_scales", "lr", "prior_temperature", "max_failures")
-        weights = ("mu", "lambda1", "lambda2", "census", "lr_consistency", "matching_prior", "upsample_guide",
-                   "argmin_radius", "prior_frames", "spike_factor")
+        weights = ("mu", "lambda1", "lambda2", "census", "matching_prior", "upsample_guide",
+                   "startup_frames", "spike_factor")
         for name in positive + weights:
             value, strict = getattr(self, name), name in positive
             if not (0 < value < float("inf") if strict else 0 <= value < float("inf")):
@@ -89,6 +86,20 @@ class Config:
         if kind == "every" and k.isdigit() and int(k) >= 1:
             return kind, int(k)
         raise UsageError(f"adapt {self.adapt!r}: expected full, mad, every:K (K >= 1) or none")
+
+    def runnable(self, where: str = "") -> "Config":
+        """This config, where a run can use it: a size the network takes (check() leaves that to here, as sizes are
+        made on the way) and a device torch sees; else UsageError or NoGPU. `where` says where the device came from.
+        The CLI, the notebooks and the online loop all call it."""
+        if (self.height, self.width) != (near := self.nearest_size()):
+            raise UsageError(f"height {self.height} width {self.width}: the network takes multiples of "
+                             f"{4 * self.scale}; nearest valid size: height {near[0]} width {near[1]}")
+        if self.device.startswith("cuda"):
+            import torch
+            if not torch.cuda.is_available():
+                raise NoGPU(f"device {self.device!r}{where}: torch sees no CUDA GPU here; run on the cpu "
+                            "(--device cpu, -p device cpu or -p preset cpu)")
+        return self
 
     def nearest_size(self) -> tuple[int, int]:
         """The (height, width) nearest to this config's that the network takes: multiples of 4 * scale (its deepest

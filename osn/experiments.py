@@ -1,28 +1,36 @@
-"""What the notebooks (one per experiment of §5) share: a config from a preset and the notebook's parameters, the
-data each reads (or the command that fetches it), osn and SGBM run over the same frames into one row per frame,
-means per condition, the four ablation types, and the files a notebook records (CSV, Markdown, metrics.json, PNG).
+"""What the notebooks (one per experiment of §5) share: their protocols. A config from a preset and the notebook's
+parameters, the data each reads (or the command that fetches it), osn and SGBM run over the same frames into one row
+per frame (osn.record), priming, the repeated pair, the KITTI split, means per condition, the four ablation types and
+the additions' steps. What a notebook writes (tables, metrics.json, figures) is osn.record's.
 
 Stopping for the user (a bad parameter, no GPU, missing data) raises osn.errors' one-line exceptions, which a notebook
 shows as that line.
 """
 from __future__ import annotations
 
-import csv
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
-from . import baselines
+from . import baselines, record
+from .checkpoint import checkpoint_config, load_checkpoint, save_checkpoint
 from .config import ADDITIONS, LABELS, METHODS, PRESETS, Config, method_of
-from .data import FrameSequence, driving, kitti_odometry, kitti_raw, middlebury, motorcycle, repeat
-from .errors import MissingData, NoGPU, UsageError
-from .metrics import column_means, finite_mean
-from .online import Session, load_checkpoint, run_online, save_checkpoint
+from .data import (
+    FrameSequence,
+    driving,
+    kitti_odometry,
+    kitti_raw,
+    middlebury,
+    motorcycle,
+    repeat,
+)
+from .errors import MissingData, UsageError
+from .metrics import finite_mean
+from .online import Session, run_online
+from .record import means  # the notebooks' ex.means
 from .warp import warp
 
 # §5.3: the four variants of the ablation, (lstm, backprop)
@@ -47,12 +55,7 @@ def config(preset: str = "cpu", *, height=None, width=None, max_disp=None, seed=
         raise UsageError(f"preset {preset!r}: not one of {', '.join(PRESETS)}")
     given = dict(height=height, width=width, max_disp=max_disp, seed=seed, device=device)
     cfg = PRESETS[preset].replace(**{k: v for k, v in given.items() if v not in (None, "")})
-    if cfg.device.startswith("cuda") and not torch.cuda.is_available():
-        raise NoGPU(f"preset {preset!r} runs on {cfg.device!r}, but torch sees no CUDA GPU here: "
-                         "run with -p preset cpu (or -p device cpu)")
-    if (cfg.height, cfg.width) != cfg.nearest_size():
-        raise UsageError(f"size {cfg.height}x{cfg.width}: the network takes multiples of {4 * cfg.scale}")
-    return cfg
+    return cfg.runnable(f" (preset {preset!r})")
 
 
 def methods(spec: str) -> list[str]:
@@ -83,7 +86,7 @@ def scene_config(cfg: Config, frame, *, fit_width: bool = True, max_disp=None) -
     """cfg for one Middlebury scene: its width set to keep the frame's aspect ratio at cfg.height (a multiple of
     4 * scale) if fit_width, and its disparity range max_disp, else the scene's own: its ground truth's largest
     value rounded up to 16 px (Middlebury publishes each scene's range, ndisp; a quarter of the width, the
-    generic default, is three times Motorcycle's and costs SGBM 13 points of bad-1px)."""
+    generic default, is several times a scene's own and costs SGBM much of its accuracy)."""
     h, w = frame.left.shape[:2]
     if fit_width:
         cfg = cfg.replace(width=cfg.replace(width=cfg.height * w / h).nearest_size()[1])
@@ -128,14 +131,14 @@ class Run:
     session: Session | None = field(default=None, repr=False)
 
     def values(self, key: str) -> np.ndarray:
-        return np.array([row.get(key, math.nan) for row in self.rows], dtype=float)
+        return record.values(self.rows, key)
 
     def mean(self, key: str, start: int = 0, stop: int | None = None) -> float:
         return finite_mean(self.values(key)[start:stop])
 
-    def tail(self, key: str, fraction: float = 0.1) -> float:
+    def tail(self, key: str, fraction: float = record.TAIL) -> float:
         """Mean over the last `fraction` of the frames (at least one)."""
-        return self.mean(key, -max(1, math.ceil(fraction * len(self.rows))))
+        return finite_mean(record.values(record.last(self.rows, fraction), key))
 
     def has(self, key: str) -> bool:
         return bool(np.isfinite(self.values(key)).any())
@@ -170,17 +173,18 @@ def _collect(method, start, frames, keep, desc, session=None) -> Run:
             seen["frame"] = f
             yield f
 
-    rows, disps, last = [], {}, None
-    for r in tqdm(start(tapped()), total=total, desc=desc, unit="frame", mininterval=2, dynamic_ncols=True):
-        frame = seen["frame"]
-        rows.append({"frame": r.index, "name": r.name, "condition": frame.condition, "loss": r.loss,
-                     "status": r.status, "seconds": r.seconds, "photo": photometric_error(frame, r.disp),
-                     **r.metrics})
-        if r.index in keep:
-            disps[r.index] = r.disp
-        last = r
+    disps, last = {}, None
+    with record.Recorder(total=total, desc=desc, mininterval=2) as recorder:
+        for r in start(tapped()):
+            frame = seen["frame"]
+            recorder.add(record.frame_row(r, condition=frame.condition, photo=photometric_error(frame, r.disp),
+                                          loss=session is not None))
+            if r.index in keep:
+                disps[r.index] = r.disp
+            last = r
     if last is not None:
         disps[last.index] = last.disp
+    rows = recorder.rows
     return Run(method, rows, disps, session)
 
 
@@ -306,11 +310,6 @@ def spread(n: int, k: int) -> list[int]:
     return sorted({int(round(i)) for i in np.linspace(n // 2, n - 1, k)}) if n > 1 else [0]
 
 
-def means(rows: list[dict], keys=None) -> dict[str, float]:
-    """Mean of the finite values of each numeric column (all but frame and seconds unless keys are given)."""
-    return column_means(rows, keys, skip=("frame", "seconds"))
-
-
 def condition_starts(rows: list[dict]) -> list[int]:
     """Row indices where the condition changes (the first row's not counted)."""
     return [i for i in range(1, len(rows)) if rows[i]["condition"] != rows[i - 1]["condition"]]
@@ -352,7 +351,7 @@ def ablation_checkpoints(checkpoint: str, spec: str, cfg: Config, frames, out_di
     paths, runs = {}, {}
     for name in (c.strip() for c in checkpoint.split(",") if c.strip()):
         path = require(name, "checkpoint")
-        saved = Config(**torch.load(path, map_location="cpu", weights_only=False)["config"])
+        saved = checkpoint_config(path)
         key = (method_of(saved), saved.lstm)
         if key in paths:
             raise UsageError(f"checkpoint: {paths[key]} and {path} are both {net_name(*key)} nets")
@@ -441,93 +440,3 @@ def addition_verdicts(bad1: dict[str, dict[str, float]], steps: dict[str, dict])
                          "held-out scenes": len(held_out), "helps on": len(helps),
                          "verdict": "keep" if len(helps) * 2 > len(held_out) else "opt-in"})
     return rows
-
-
-# --- records -------------------------------------------------------------------------------------------------------
-
-def out_folder(out_dir, *, fresh: bool = False) -> Path:
-    """out_dir, made if need be; fresh: a notebook's start, which drops the metrics.json of an earlier run there."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    if fresh:
-        (out / "metrics.json").unlink(missing_ok=True)
-    return out
-
-
-def markdown(rows: list[dict], columns=None) -> str:
-    """A Markdown table; numbers to 4 significant digits, missing or non-finite values empty."""
-    columns = list(columns or dict.fromkeys(k for row in rows for k in row))
-
-    def cell(v):
-        if isinstance(v, float):
-            return f"{v:.4g}" if math.isfinite(v) else ""
-        return "" if v is None else str(v)
-
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    lines += ["| " + " | ".join(cell(row.get(c)) for c in columns) + " |" for row in rows]
-    return "\n".join(lines) + "\n"
-
-
-def write_csv(rows: list[dict], out_dir, name: str, columns=None) -> Path:
-    """rows as out_dir/name.csv (per-frame rows: too long for the report); returns out_dir."""
-    columns = list(columns or dict.fromkeys(k for row in rows for k in row))
-    out = out_folder(out_dir)
-    with open(out / f"{name}.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=columns, restval="", extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
-    return out
-
-
-def write_table(rows: list[dict], out_dir, name: str, columns=None) -> str:
-    """rows as out_dir/name.csv and out_dir/name.md, and under "tables" in out_dir/metrics.json (name ->
-    {"columns": [...], "rows": [{column: value}]}: what the report is built from); returns the Markdown."""
-    columns = list(columns or dict.fromkeys(k for row in rows for k in row))
-    out = write_csv(rows, out_dir, name, columns)
-    text = markdown(rows, columns)
-    (out / f"{name}.md").write_text(text)
-    metrics = read_metrics(out)
-    metrics.setdefault("tables", {})[name] = table_record(rows, columns)
-    _dump(metrics, out)
-    return text
-
-
-def table_record(rows: list[dict], columns) -> dict:
-    """A table as the report reads it (metrics.json's "tables", a speed file's): every column of every row."""
-    return {"columns": list(columns), "rows": [{c: row.get(c) for c in columns} for row in rows]}
-
-
-def plain(value):
-    """JSON-ready: numpy scalars to Python, non-finite floats to None, paths to strings, keys to strings."""
-    if isinstance(value, dict):
-        return {str(k): plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [plain(v) for v in value]
-    if isinstance(value, (np.generic,)):
-        value = value.item()
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, Path):
-        return str(value)
-    return value
-
-
-def read_metrics(out_dir) -> dict:
-    """out_dir/metrics.json, or {} before anything was written."""
-    path = Path(out_dir) / "metrics.json"
-    return json.loads(path.read_text()) if path.is_file() else {}
-
-
-def _dump(metrics: dict, out: Path) -> None:
-    (out / "metrics.json").write_text(json.dumps(plain(metrics), indent=2) + "\n")
-
-
-def write_metrics(metrics: dict, out_dir) -> None:
-    """metrics into out_dir/metrics.json (non-finite values as null), beside the tables write_table put there."""
-    out = out_folder(out_dir)
-    _dump({**read_metrics(out), **metrics}, out)
-
-
-def save_figure(fig, out_dir, name: str) -> None:
-    """fig as out_dir/name (PNG), under the fixed name the tests and the README expect."""
-    fig.savefig(out_folder(out_dir) / name, dpi=110, bbox_inches="tight")

@@ -5,14 +5,32 @@ right disparity d_R: x_L = x_R + d_R.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 
-from .config import Config
 from .warp import warp
 
+
+@dataclass(frozen=True)
+class LossWeights:
+    """What the loss takes of a config (osn.config.Config's fields of the same names; LossWeights.of(cfg))."""
+    mu: float                  # the smoothness term's weight
+    lambda1: float             # SSIM's
+    lambda2: float             # L1 + gradient's
+    census: float              # the census distance's
+    loss_scales: int           # the pyramid's levels
+    loss_scales_kept: int      # those that do not fade
+    matching_prior: float      # the matching prior's weight (it fades)
+    prior_temperature: float   # its temperature
+    scale: int                 # the cost volume's step in px (the prior compares the volume's levels)
+
+    @classmethod
+    def of(cls, cfg) -> "LossWeights":
+        return cls(**{f.name: getattr(cfg, f.name) for f in dataclasses.fields(cls)})
 
 def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """Per-pixel SSIM (Wang et al. 2004) over 3x3 windows, as in monodepth."""
@@ -173,48 +191,34 @@ def pyramid(t: torch.Tensor, levels: int) -> list[torch.Tensor]:
 
 
 def view_loss(image: torch.Tensor, other: torch.Tensor, disp: torch.Tensor, *, sign: int | torch.Tensor,
-              cfg: Config, fade: float = 1.0) -> torch.Tensor:
+              w: LossWeights, fade: float = 1.0) -> torch.Tensor:
     """Data term of each view in the batch on an image pyramid (the disparity averaged and divided down with the
-    images), averaged over the batch; the levels beyond cfg.loss_scales_kept weigh `fade`, the others 1."""
-    levels = cfg.loss_scales if fade > 0 else min(cfg.loss_scales, cfg.loss_scales_kept)   # faded ones not made
+    images), averaged over the batch; the levels beyond w.loss_scales_kept weigh `fade`, the others 1."""
+    levels = w.loss_scales if fade > 0 else min(w.loss_scales, w.loss_scales_kept)   # faded ones not made
     total, weights = 0.0, 0.0
     for k, (img, oth, d) in enumerate(zip(pyramid(image, levels), pyramid(other, levels), pyramid(disp, levels))):
-        weight = 1.0 if k < cfg.loss_scales_kept else fade
+        weight = 1.0 if k < w.loss_scales_kept else fade
         recon, inside = warp(oth, d / 2 ** k, sign=sign)
-        total = total + weight * data_term(img, recon, inside, lambda1=cfg.lambda1, lambda2=cfg.lambda2,
-                                            census=cfg.census)
+        total = total + weight * data_term(img, recon, inside, lambda1=w.lambda1, lambda2=w.lambda2, census=w.census)
         weights += weight
     return total / weights
 
 
-def left_right_consistency(disp_left: torch.Tensor, disp_right: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """|d_L(x) - d_R(x - d_L(x))| per pixel, and the mask of pixels where it is under 1 px + 5 % (non-occluded)."""
-    right_at_left, inside = warp(disp_right, disp_left, sign=-1)
-    diff = (disp_left - right_at_left).abs()
-    return diff * inside, ((diff < 1 + 0.05 * disp_left) * inside).detach()
-
-
-def self_supervised_loss(left: torch.Tensor, right: torch.Tensor, out: dict[str, torch.Tensor], cfg: Config, *,
+def self_supervised_loss(left: torch.Tensor, right: torch.Tensor, out: dict[str, torch.Tensor], w: LossWeights, *,
                          fade: float = 1.0) -> tuple[torch.Tensor, dict[str, float]]:
-    """Loss = L_data + mu L_reg over both views, plus the optional left-right and matching-prior terms.
+    """Loss = L_data + mu L_reg over both views (§4.2), plus the matching prior where w has one.
 
-    `fade` (1 at the first update, 0 once cfg.prior_frames updates are done; osn.online.fade) weighs the start-up
-    aids: the matching prior and the pyramid levels beyond cfg.loss_scales_kept."""
+    `fade` (1 at the first update, 0 once the start-up aids are over; osn.online.fade) weighs the start-up aids: the
+    matching prior and the pyramid levels beyond w.loss_scales_kept."""
     dl, dr = out["disp_left"], out["disp_right"]
     b = left.shape[0]
     views, others, disps = torch.cat([left, right]), torch.cat([right, left]), torch.cat([dl, dr])  # one batch
     signs = torch.tensor([-1.0] * b + [1.0] * b, device=left.device).view(-1, 1, 1, 1)
-    data = view_loss(views, others, disps, sign=signs, cfg=cfg, fade=fade)
+    data = view_loss(views, others, disps, sign=signs, w=w, fade=fade)
     reg = smoothness_term(disps, views)
-    loss = data + cfg.mu * reg
+    loss = data + w.mu * reg
     parts = {"data": data, "reg": reg}
-    if cfg.lr_consistency > 0:
-        lr_l, _ = left_right_consistency(dl, dr)
-        lr_r, _ = left_right_consistency(dr.flip(3), dl.flip(3))
-        parts["lr"] = (lr_l.mean() + lr_r.mean()) / 2
-        loss = loss + cfg.lr_consistency * parts["lr"]
-    if cfg.matching_prior * fade > 0:
-        parts["prior"] = matching_prior_term(out["cost"], left, right, temperature=cfg.prior_temperature,
-                                             step=cfg.scale)
-        loss = loss + cfg.matching_prior * fade * parts["prior"]
+    if w.matching_prior * fade > 0:
+        parts["prior"] = matching_prior_term(out["cost"], left, right, temperature=w.prior_temperature, step=w.scale)
+        loss = loss + w.matching_prior * fade * parts["prior"]
     return loss, {k: float(v.detach()) for k, v in parts.items()}

@@ -113,12 +113,3 @@ def finite_mean(values) -> float:
     values = values[np.isfinite(values)]
     return float(values.mean()) if values.size else float("nan")
 
-
-def column_means(rows: list[dict], keys=None, *, skip=("frame",)) -> dict[str, float]:
-    """Per-frame rows (dicts) -> the mean of the finite values of each numeric column (keys, default: every
-    numeric column but those in skip); nan where a column has no finite value."""
-    if keys is None:
-        keys = dict.fromkeys(k for row in rows for k, v in row.items() if k not in skip
-                             and isinstance(v, (int, float)) and not isinstance(v, bool))
-    return {k: finite_mean([v if isinstance(v := row.get(k), (int, float)) else np.nan for row in rows])
-            for k in keys}

@@ -12,7 +12,6 @@ from .matchnet import MatchNet
 from .upsample import ConvexUpsampler
 from .volume import soft_argmin
 
-
 # modules chosen by name (nanoGPT's _init_weights): a residual block's last conv and the upsampler's logits start at
 # zero weight (each block the identity, Goyal et al. 2017; the upsampler as bilinear); the cLSTM gates and the
 # upsampler's logits keep the bias their constructors set (the forget gate open; bilinear_logits)
@@ -41,7 +40,7 @@ class OpenStereoNet(nn.Module):
 
     Where the paper is silent: features and volumes are at 1/`scale` resolution, and the cost volume is upsampled
     (ConvexUpsampler, guided by the warping error, or bilinear) to the input's H x W before soft-argmin over its
-    own levels, 0, s, 2s, ... (StereoNet's choice), all of them or those near the likeliest (Config.argmin_radius).
+    own levels, 0, s, 2s, ... (StereoNet's choice).
     Upsampling it along d too (to D+1 levels, PSMNet's choice) costs 4x the memory. Both volumes go through one
     Match-Net (shared weights) as a batch of two, the right-to-left one mirrored so that it has the same orientation
     as the left-to-right one.
@@ -49,7 +48,7 @@ class OpenStereoNet(nn.Module):
 
     def __init__(self, cfg: Config):
         super().__init__()
-        self.scale, self.radius = cfg.scale, cfg.argmin_radius
+        self.scale = cfg.scale
         self.fast = cfg.fast    # the fused first Match-Net layer and channels_last_3d; False: the reference path
         self.feature_net = FeatureNet(features=cfg.features, layers=cfg.feature_layers, scale=cfg.scale)
         self.feature_lstm = recurrent(cfg.features, lstm=cfg.lstm, kernel=cfg.lstm_kernel, dims=2)
@@ -91,6 +90,6 @@ class OpenStereoNet(nn.Module):
             cost = F.interpolate(cost, size=(h, w), mode="bilinear", align_corners=False)  # (2B, D/s+1, H, W)
         else:
             cost = self.upsampler(cost, torch.cat([fl, fr.flip(3)]), torch.cat([left, right.flip(3)]),
-                                  torch.cat([right, left.flip(3)]), self.radius)
-        disp = s * soft_argmin(cost, self.radius)                                # level k is disparity s * k
+                                  torch.cat([right, left.flip(3)]))
+        disp = s * soft_argmin(cost)                                # level k is disparity s * k
         return {"disp_left": disp[:b], "disp_right": disp[b:].flip(3), "cost": cost[:b]}

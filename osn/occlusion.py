@@ -1,9 +1,6 @@
 """Occlusions: the left-right check and the fill from the background that classical stereo gives its maps
 (Hirschmüller's SGM; OpenCV's disp12MaxDiff; the KITTI devkit's interpolateBackground). SGBM's maps get them
-(osn.baselines), and osn's can (Config.fill_occlusions, off by default): the loss has nothing to say where a pixel
-has no match in the other view, so what the net predicts there is a guess, and the background's disparity is often a
-better one. It trusts the right map, though: where that is poor, pixels the right view does see fail the check too
-and are filled with the background's disparity."""
+(osn.baselines)."""
 from __future__ import annotations
 
 import numpy as np
@@ -34,9 +31,3 @@ def left_right_check(disp_left: np.ndarray, disp_right: np.ndarray, max_diff: fl
     back = disp_right[np.arange(h)[:, None], np.clip(np.rint(np.nan_to_num(target)), 0, w - 1).astype(int)]
     return (target >= -0.5) & (np.abs(disp_left - back) <= max_diff)
 
-
-def fill_occlusions(disp_left: np.ndarray, disp_right: np.ndarray, max_diff: float = 1.0) -> np.ndarray:
-    """The left map with the pixels that fail the left-right check filled from the background (fill_holes); those
-    that are not finite (a broken frame's) stay so."""
-    filled = fill_holes(disp_left, left_right_check(disp_left, disp_right, max_diff))
-    return np.where(np.isfinite(disp_left), filled, disp_left)

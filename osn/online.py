@@ -3,30 +3,24 @@
 `run_online` is the one loop of the project; the CLI, the notebooks, the tests and the benchmarks all iterate it.
 Besides the paper's full update (Config.adapt "full") it takes cheaper ones: "every:K" (a full update every K-th
 frame, prediction only on the others), "mad" (one of the network's five blocks per frame, chosen as MADNet,
-Tonioni et al. CVPR 2019, does; MADNet adapts a trained net, so from random weights the first cfg.prior_frames
+Tonioni et al. CVPR 2019, does; MADNet adapts a trained net, so from random weights the first cfg.startup_frames
 updates, while the matching prior fades, update every block) and "none" (prediction only).
 """
 from __future__ import annotations
 
-import dataclasses
 import math
-import os
-import tempfile
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 
 from .config import Config
-from .errors import NoGPU, UsageError
-from .loss import self_supervised_loss
+from .data.frame import resize_image
+from .loss import LossWeights, self_supervised_loss
 from .metrics import frame_metrics, to_resolution
 from .network import OpenStereoNet
-from .occlusion import fill_occlusions
 
 
 @dataclass
@@ -47,8 +41,7 @@ class Session:
     @classmethod
     def create(cls, cfg: Config) -> "Session":
         """Random weights from cfg.seed (§5: no pre-training)."""
-        if cfg.device.startswith("cuda") and not torch.cuda.is_available():
-            raise NoGPU(f"device {cfg.device!r} asked for, but torch sees no CUDA GPU")
+        cfg.runnable()
         torch.manual_seed(cfg.seed)
         model = OpenStereoNet(cfg).to(cfg.device)
         return cls(cfg, model, rmsprop(model.parameters(), cfg))
@@ -81,49 +74,6 @@ def lstm_cells(model: OpenStereoNet) -> list:
     return [model.feature_lstm, model.match_net.lstm]
 
 
-def save_checkpoint(session: Session, path: str | Path) -> None:
-    """Weights, optimizer, config, cLSTM states, frame count and the guard's memory (running loss, failures, the
-    last good weights): enough to continue exactly where it stopped. Written to a temporary file first and then
-    renamed over `path`, so that a kill during the write leaves the previous checkpoint whole."""
-    path = Path(path)
-    good = None if session.good is None else [t.detach().cpu() for t in session.good[1]]
-    state = {"config": dataclasses.asdict(session.cfg), "model": session.model.state_dict(),
-             "optimizer": session.optimizer.state_dict(), "lstm": [c.state for c in lstm_cells(session.model)],
-             "frames_seen": session.frames_seen, "updates": session.updates, "loss_mean": session.loss_mean,
-             "failures": session.failures, "mad": session.mad, "good": good}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(state, f)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-def load_checkpoint(path: str | Path, **overrides) -> Session:
-    """A primed session; `overrides` change config fields that do not alter the architecture (lr, backprop, ...)."""
-    ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    saved = Config(**ckpt["config"])
-    if changed := saved.architecture_changes(overrides):
-        name = changed[0]
-        raise UsageError(f"{path}: {name}={overrides[name]} would change the checkpoint's architecture "
-                         f"({name}={getattr(saved, name)}); leave {name} at the checkpoint's")
-    session = Session.create(saved.replace(**overrides))
-    session.model.load_state_dict(ckpt["model"])
-    session.optimizer.load_state_dict(ckpt["optimizer"])
-    dev = session.cfg.device
-    for cell, state in zip(lstm_cells(session.model), ckpt["lstm"]):
-        cell.state = None if state is None else tuple(s.to(dev) for s in state)
-    session.frames_seen, session.loss_mean = ckpt["frames_seen"], ckpt["loss_mean"]
-    session.updates, session.mad = ckpt["updates"], ckpt["mad"]
-    session.failures = ckpt.get("failures", 0)          # checkpoints before the guard's state was saved: a fresh guard
-    if ckpt.get("good") is not None:
-        live = guarded_tensors(session)[:len(ckpt["good"])]
-        session.good = (live, [saved.to(t.device) for saved, t in zip(ckpt["good"], live)])
-    return session
-
-
 @dataclass
 class FrameResult:
     index: int
@@ -133,7 +83,7 @@ class FrameResult:
     metrics: dict[str, float]
     seconds: float
     status: str                 # "updated", "updated <block>" (mad), "predicted", "skipped: ...", "restored: ..."
-    disp: np.ndarray            # (H, W) float32 left disparity at the frame's own resolution, px (cfg.fill_occlusions)
+    disp: np.ndarray            # (H, W) float32 left disparity at the frame's own resolution, px
     disp_right: np.ndarray
 
 
@@ -145,9 +95,7 @@ def network_max_disp(cfg: Config, image_width: int) -> int:
 
 def to_input(image: np.ndarray, cfg: Config) -> torch.Tensor:
     """(H, W, 3) float image -> (1, 3, cfg.height, cfg.width) tensor on cfg.device."""
-    if image.shape[:2] != (cfg.height, cfg.width):
-        shrink = image.shape[0] > cfg.height
-        image = cv2.resize(image, (cfg.width, cfg.height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+    image = resize_image(image, cfg.height, cfg.width)
     return torch.from_numpy(np.ascontiguousarray(image, dtype=np.float32)).permute(2, 0, 1)[None].to(cfg.device)
 
 
@@ -162,6 +110,7 @@ def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
     """
     cfg, model = session.cfg, session.model
     kind, every = cfg.schedule()
+    weights = LossWeights.of(cfg)
     blocks = {name: [p for m in modules for p in m.parameters()] for name, modules in model.blocks().items()}
     names = list(blocks)
     trained = None                                # the block whose weights require gradients; None: all of them
@@ -171,7 +120,7 @@ def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
         h0, w0 = frame.left.shape[:2]
         left, right = to_input(frame.left, cfg), to_input(frame.right, cfg)
         learn = every > 0 and session.frames_seen % every == 0
-        mad = kind == "mad" and session.updates >= cfg.prior_frames   # from scratch, all blocks until the aids are off
+        mad = kind == "mad" and session.updates >= cfg.startup_frames   # from scratch: all blocks while the aids last
         block = choose_block(session, names) if learn and mad else None
         if block != trained:   # autograd then computes what this update needs, no more
             for name, params in blocks.items():
@@ -182,7 +131,8 @@ def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
             with torch.autocast(left.device.type, dtype=torch.bfloat16, enabled=cfg.amp):
                 out = model(left, right, max_disp=network_max_disp(cfg, w0))
             out = {k: v.float() for k, v in out.items()}
-            loss, parts = self_supervised_loss(left, right, out, cfg, fade=fade(cfg, session.updates) if learn else 0.0)
+            loss, parts = self_supervised_loss(left, right, out, weights,
+                                               fade=fade(cfg, session.updates) if learn else 0.0)
         value = float(loss.detach())
         status = "predicted"
         if learn:
@@ -192,8 +142,6 @@ def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
             reward_block(session, value, block, names)
             status = f"{status} {block}" if status == "updated" else status
         disp, disp_right = (out[k][0, 0].detach().cpu().numpy() for k in ("disp_left", "disp_right"))
-        if cfg.fill_occlusions:
-            disp = fill_occlusions(disp, disp_right)
         disp, disp_right = to_resolution(disp, (h0, w0)), to_resolution(disp_right, (h0, w0))
         session.frames_seen += 1
         yield FrameResult(index, frame.name, value, parts, frame_metrics(disp, frame), time.perf_counter() - start,
@@ -232,13 +180,12 @@ def reward_block(session: Session, loss: float, block: str, names: list[str]) ->
 
 def fade(cfg: Config, updates: int) -> float:
     """The weight of the start-up aids at this update (the count of updates before it): 1 at the first, 0 from
-    cfg.prior_frames on (1 for ever if it is 0). The aids are the matching prior (osn.loss.matching_prior_term) and
-    the coarse levels of the loss pyramid; they get a net from random weights off the ground, and kept on they
-    hold it back (measured on Motorcycle at 256x384: bad-1px 40 % at 200 frames with the prior kept, 33 % with it
-    switched off after 100; and see Config.loss_scales_kept)."""
-    if cfg.prior_frames <= 0:
+    cfg.startup_frames on (1 for ever if it is 0). The aids are the matching prior (osn.loss.matching_prior_term)
+    and the coarse levels of the loss pyramid: they get a net from random weights off the ground, and kept on they
+    hold it back (docs/design.md)."""
+    if cfg.startup_frames <= 0:
         return 1.0
-    return max(0.0, 1 - updates / cfg.prior_frames)
+    return max(0.0, 1 - updates / cfg.startup_frames)
 
 
 def guarded_tensors(session: Session) -> list[torch.Tensor]:

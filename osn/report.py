@@ -35,7 +35,7 @@ import torch
 
 from .config import PRESETS
 from .errors import UsageError
-from .experiments import markdown, plain, table_record
+from .record import markdown, plain, table_record
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = ROOT / "notebooks"
@@ -434,9 +434,11 @@ def tables(values: dict) -> str:
 
 
 def notebook_section(r: Result, folder: Path, docs: Path) -> str:
-    """The notebook's heading, protocol, tables and figures (copied to docs/figures/<notebook>/), or its error."""
-    figures = docs / "figures" / r.name
-    for stale in figures.glob("*.png"):
+    """The notebook's heading, protocol, tables and figures (copied to docs/figures/<notebook>/), or its error. The
+    figures of a run given `data` stay where it wrote them: they are drawn from datasets that the project does not
+    publish (docs/ is committed)."""
+    figures, own = docs / "figures" / r.name, not r.parameters.get("data")
+    for stale in figures.glob("*.png") if own else ():
         stale.unlink()
     head = f"## {r.title}\n\nNotebook {code(r.name)}; executed copy {code(folder / f'{r.name}.ipynb')}.\n\n"
     if r.failed:
@@ -446,7 +448,10 @@ def notebook_section(r: Result, folder: Path, docs: Path) -> str:
         parts.append(tables(r.metrics["tables"]))
     for name in r.metrics.get("figures", []):
         source = folder / r.name / name
-        if source.is_file():
+        if not own:
+            parts.append(f"*{name}: in {code(folder / r.name)}, not copied here: drawn from "
+                         f"{code(r.parameters['data'])}*\n")
+        elif source.is_file():
             figures.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(source, figures / name)
             parts.append(f"![{name}](figures/{r.name}/{name})\n")

@@ -27,7 +27,7 @@ class ConvexUpsampler(nn.Module):
     foreground from fattening into the background by up to a cell (s px) at every depth edge.
 
     `guide` > 0 also lowers each cell's logit at a pixel by guide x the warping error there of that cell's own
-    disparity (neighbour_errors; the cell's soft-argmin at the network's `radius`): a pixel near an edge takes its
+    disparity (neighbour_errors; the cell's soft-argmin): a pixel near an edge takes its
     cost from the cell whose disparity matches it. The image says where an edge may be; the warping error says on
     which side a pixel is, also where the image shows no edge. It can only choose among the cells' disparities: it
     does not help a net that predicts one disparity everywhere (random dots, early on). No weights: the term is
@@ -43,13 +43,13 @@ class ConvexUpsampler(nn.Module):
             self.net[2].bias.copy_(bilinear_logits(scale))
 
     def forward(self, cost: torch.Tensor, feats: torch.Tensor, image: torch.Tensor,
-                other: torch.Tensor, radius: int = 0) -> torch.Tensor:
+                other: torch.Tensor) -> torch.Tensor:
         # cost (B, L, h, w), feats (B, F, h, w), image and other view (B, 3, h*s, w*s) -> (B, L, h*s, w*s)
         b, levels, h, w = cost.shape
         s = self.s
         logits = self.net(torch.cat([feats, F.pixel_unshuffle(image, s)], 1)).view(b, 9, s * s, h, w)
         if self.guide > 0:
-            logits = logits - self.guide * neighbour_errors(cost, image, other, radius=radius)
+            logits = logits - self.guide * neighbour_errors(cost, image, other)
         weights = torch.softmax(logits, dim=1)
         around = F.unfold(F.pad(cost, (1, 1, 1, 1), mode="replicate"), 3).view(b, levels, 9, h, w)
         up = torch.einsum("bknhw,blkhw->blnhw", weights, around)                 # (B, L, s*s, h, w)
@@ -57,16 +57,16 @@ class ConvexUpsampler(nn.Module):
 
 
 @torch.no_grad()
-def neighbour_errors(cost: torch.Tensor, image: torch.Tensor, other: torch.Tensor, *, radius: int = 0) -> torch.Tensor:
+def neighbour_errors(cost: torch.Tensor, image: torch.Tensor, other: torch.Tensor) -> torch.Tensor:
     """(B, 9, s*s, h, w): at each full-resolution pixel x, the warping error of the disparity d of each of the 3x3
     coarse cells around its own, in the order of ConvexUpsampler.forward: |g(y) - g'(y - d)| averaged over the
     3x3 pixels y around x, g and g' the grey levels of image and other. cost (B, L, h, w), level k at disparity
     s * k; image, other (B, 3, h*s, w*s). The window's pixels are stacked as channels and warped together, so
     that all of them are scored with x's candidates, also where the window reaches into the next cell. A cell's
-    disparity is its soft-argmin (over the levels within `radius` of its likeliest, as the network's own)."""
+    disparity is its soft-argmin, as the network's own."""
     b, _, h, w = cost.shape
     s = image.shape[2] // h
-    disp = s * soft_argmin(cost.float(), radius)                                  # (B, 1, h, w) in px
+    disp = s * soft_argmin(cost.float())                                  # (B, 1, h, w) in px
     cells = F.unfold(F.pad(disp, (1, 1, 1, 1), mode="replicate"), 3).view(b, 9, h, w)
     windows = [F.unfold(F.pad(t.float().mean(1, keepdim=True), (1, 1, 1, 1), mode="replicate"), 3)
                .view(b, 9, h * s, w * s) for t in (image, other)]               # (B, 3x3 window, H, W)

@@ -16,17 +16,10 @@ def feature_volume(reference: torch.Tensor, other: torch.Tensor, levels: int) ->
     return torch.cat([reference.unsqueeze(2).expand(-1, -1, levels, -1, -1), shift_levels(other, levels)], dim=1)
 
 
-def soft_argmin(cost: torch.Tensor, radius: int = 0) -> torch.Tensor:
-    """(B, D+1, H, W) matching cost -> (B, 1, H, W) disparity: delta = sum_d d * softmax(-c)_d (§3.4).
-
-    radius > 0 takes the softmax over the levels within `radius` of the likeliest one only (the single-modal
-    weighted average of Chen et al., ICCV 2019): where the cost has two modes, at a depth edge, the full mean lies
-    between them, on neither surface; this one stays on the likelier surface and is still differentiable there."""
+def soft_argmin(cost: torch.Tensor) -> torch.Tensor:
+    """(B, D+1, H, W) matching cost -> (B, 1, H, W) disparity: delta = sum_d d * softmax(-c)_d (§3.4)."""
     d = torch.arange(cost.shape[1], device=cost.device, dtype=cost.dtype).view(1, -1, 1, 1)
-    logits = -cost
-    if radius > 0:
-        logits = logits.masked_fill((d - cost.argmin(1, keepdim=True)).abs() > radius, float("-inf"))
-    return (torch.softmax(logits, dim=1) * d).sum(dim=1, keepdim=True)
+    return (torch.softmax(-cost, dim=1) * d).sum(dim=1, keepdim=True)
 
 
 def shift_levels(t: torch.Tensor, levels: int, *, origin: int = 0, width: int | None = None) -> torch.Tensor:

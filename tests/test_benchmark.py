@@ -1,6 +1,5 @@
 """The benchmarks' --smallest runs print their tables with every column and finite, consistent numbers."""
 import json
-import json
 import math
 import subprocess
 import sys

@@ -11,6 +11,7 @@ matplotlib.use("agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from osn import experiments as ex  # noqa: E402
+from osn import record  # noqa: E402
 from osn import PRESETS, load_checkpoint, paper, plot, save_checkpoint  # noqa: E402
 from osn.config import ADDITIONS, METHODS, Config, differences, method_of  # noqa: E402
 from osn.errors import MissingData, NoGPU, UsageError  # noqa: E402
@@ -80,19 +81,19 @@ def test_kitti_split_primes_on_one_sequence_and_tests_on_unseen_ones():
 
 def test_tables_and_metrics_files(tmp_path):
     rows = [{"method": "osn", "epe": 1.23456, "d1": math.nan}, {"method": "sgbm", "epe": 2.0, "note": "x"}]
-    text = ex.write_table(rows, tmp_path, "t")
+    text = record.write_table(rows, tmp_path, "t")
     assert text.splitlines()[0] == "| method | epe | d1 | note |"
     assert text.splitlines()[2] == "| osn | 1.235 |  |  |"
     assert (tmp_path / "t.md").read_text() == text
     assert (tmp_path / "t.csv").read_text().splitlines()[0] == "method,epe,d1,note"
-    ex.write_metrics({"a": np.float32(0.5), "b": math.inf, 3: [np.int64(2), tmp_path]}, tmp_path)
+    record.write_metrics({"a": np.float32(0.5), "b": math.inf, 3: [np.int64(2), tmp_path]}, tmp_path)
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert {k: v for k, v in metrics.items() if k != "tables"} == {"a": 0.5, "b": None, "3": [2, str(tmp_path)]}
     # the table is in metrics.json too, as the report reads it: every column, every row, non-finite as null
     assert metrics["tables"]["t"] == {"columns": ["method", "epe", "d1", "note"], "rows": [
         {"method": "osn", "epe": 1.23456, "d1": None, "note": None}, {"method": "sgbm", "epe": 2.0, "d1": None,
                                                                        "note": "x"}]}
-    ex.out_folder(tmp_path, fresh=True)                  # a notebook's next run there starts without them
+    record.out_folder(tmp_path, fresh=True)                  # a notebook's next run there starts without them
     assert not (tmp_path / "metrics.json").exists() and (tmp_path / "t.csv").exists()
 
 

@@ -5,7 +5,8 @@ import torch
 from osn import Config
 import pytest
 
-from osn.loss import census_distance, data_term, matching_cost, self_supervised_loss, smoothness_term, view_loss
+from osn.loss import (LossWeights, census_distance, data_term, matching_cost, self_supervised_loss, smoothness_term,
+                      view_loss)
 from osn.warp import warp
 
 
@@ -74,8 +75,8 @@ def test_self_supervised_loss_prefers_the_true_disparity():
         disp = torch.full((1, 1, 24, 48), float(d))
         cost = (torch.arange(9.0).view(1, 9, 1, 1) - d).abs().expand(1, 9, 24, 48) * 10
         out = {"disp_left": disp, "disp_right": disp, "cost": cost}
-        value, parts = self_supervised_loss(left, right, out, Config(lr_consistency=0.1, scale=1))   # scale 1: cost level = disparity
-        assert set(parts) == {"data", "reg", "lr", "prior"}
+        value, parts = self_supervised_loss(left, right, out, LossWeights.of(Config(scale=1)))   # scale 1: level = px
+        assert set(parts) == {"data", "reg", "prior"}
         return float(value)
     assert loss(5) < loss(2) and loss(5) < loss(8)
 
@@ -85,9 +86,9 @@ def test_both_views_in_one_batch_give_the_mean_of_the_two_view_losses():
     the two computed one at a time."""
     left, right = shifted_pair(d=5)
     dl, dr = torch.full((1, 1, 24, 48), 4.5), torch.rand(1, 1, 24, 48) * 6
-    cfg = Config(matching_prior=0)
-    _, parts = self_supervised_loss(left, right, {"disp_left": dl, "disp_right": dr}, cfg)
-    one_at_a_time = (view_loss(left, right, dl, sign=-1, cfg=cfg) + view_loss(right, left, dr, sign=1, cfg=cfg)) / 2
+    w = LossWeights.of(Config(matching_prior=0))
+    _, parts = self_supervised_loss(left, right, {"disp_left": dl, "disp_right": dr}, w)
+    one_at_a_time = (view_loss(left, right, dl, sign=-1, w=w) + view_loss(right, left, dr, sign=1, w=w)) / 2
     assert parts["data"] == pytest.approx(float(one_at_a_time), rel=1e-6)
     assert parts["reg"] == pytest.approx(float(smoothness_term(dl, left) + smoothness_term(dr, right)) / 2, rel=1e-6)
 
@@ -113,9 +114,11 @@ def test_faded_pyramid_keeps_only_its_fine_levels():
     left, right = shifted_pair(d=5)
     disp = torch.rand(1, 1, 24, 48) * 8
     cfg = Config(loss_scales=3, loss_scales_kept=1)
-    full, faded = (float(view_loss(left, right, disp, sign=-1, cfg=cfg, fade=f)) for f in (1.0, 0.0))
-    assert full == pytest.approx(float(view_loss(left, right, disp, sign=-1, cfg=cfg.replace(loss_scales_kept=3))))
-    assert faded == pytest.approx(float(view_loss(left, right, disp, sign=-1, cfg=cfg.replace(loss_scales=1))))
+    def loss(c, f=1.0):
+        return float(view_loss(left, right, disp, sign=-1, w=LossWeights.of(c), fade=f))
+    full, faded = loss(cfg, 1.0), loss(cfg, 0.0)
+    assert full == pytest.approx(loss(cfg.replace(loss_scales_kept=3)))
+    assert faded == pytest.approx(loss(cfg.replace(loss_scales=1)))
     assert faded != pytest.approx(full)
     with pytest.raises(ValueError, match="at least 1 level"):
         Config(loss_scales_kept=0)

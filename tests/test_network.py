@@ -31,17 +31,6 @@ def test_soft_argmin_is_exact_on_a_one_hot_cost():
     assert torch.allclose(soft_argmin(cost), target.float(), atol=1e-4)
 
 
-def test_soft_argmin_near_the_likeliest_level_stays_on_one_of_two_modes():
-    # an edge pixel: 60 % of the mass about level 2, 40 % about level 7; the full mean lies between the surfaces
-    prob = torch.tensor([0.0, 0.1, 0.4, 0.1, 0.0, 0.0, 0.1, 0.2, 0.1]) + 1e-6
-    cost = -prob.log().view(1, 9, 1, 1)
-    assert 3.5 < soft_argmin(cost).item() < 4.5
-    assert abs(soft_argmin(cost, radius=1).item() - 2.0) < 1e-4                       # symmetric about level 2
-    assert torch.allclose(soft_argmin(cost, radius=8), soft_argmin(cost))             # every level: the full mean
-    shifted = -(torch.tensor([0.0, 0.1, 0.4, 0.2, 0.0, 0.0, 0.1, 0.2, 0.0]) + 1e-6).log().view(1, 9, 1, 1)
-    assert 2.0 < soft_argmin(shifted, radius=1).item() < 2.3                        # still sub-level near its mode
-
-
 def test_output_shapes_and_range():
     torch.manual_seed(0)
     net = OpenStereoNet(CFG)
@@ -51,13 +40,10 @@ def test_output_shapes_and_range():
     assert 0 <= out["disp_left"].min() and out["disp_left"].max() <= 16
 
 
-def test_the_map_is_the_soft_argmin_of_the_cost_it_returns_at_the_configured_radius():
-    left, right = torch.rand(1, 3, 32, 64), torch.rand(1, 3, 32, 64)
-    for radius in (0, 1):
-        torch.manual_seed(0)
-        out = OpenStereoNet(CFG.replace(argmin_radius=radius))(left, right, max_disp=16)
-        assert torch.allclose(out["disp_left"], CFG.scale * soft_argmin(out["cost"], radius))
-        assert not torch.allclose(out["disp_left"], CFG.scale * soft_argmin(out["cost"], 1 - radius), atol=1e-3)
+def test_the_map_is_the_soft_argmin_of_the_cost_it_returns():
+    torch.manual_seed(0)
+    out = OpenStereoNet(CFG)(torch.rand(1, 3, 32, 64), torch.rand(1, 3, 32, 64), max_disp=16)
+    assert torch.allclose(out["disp_left"], CFG.scale * soft_argmin(out["cost"]))
 
 
 def test_clstm_state_is_carried_and_reset_forgets_it():

@@ -3,10 +3,12 @@
 Fast tier: every notebook with tiny parameters (a few frames at 32x64 on the CPU); what it records in metrics.json
 must be there, finite and in range, and its figures written. Also: the committed notebooks carry no outputs, and a
 notebook asked for a missing GPU or missing data stops with one line that says so.
-Slow tier (`pytest -m paper`): each notebook at its CPU defaults, against the issue's bars.
+Slow tier (`pytest -m paper`): each notebook at its CPU defaults, against the issue's bars; with OSN_RUNS=DIR,
+on the runs of an earlier `osn report --preset cpu --out DIR` instead of its own.
 """
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -287,13 +289,17 @@ def test_gpu_preset_without_a_gpu_says_so(tmp_path):
 
 @pytest.fixture(scope="module")
 def cpu_default(tmp_path_factory):
-    """Each notebook at its CPU defaults (data as given), run once per test module: its metrics."""
-    runs = {}
+    """Each notebook at its CPU defaults (data as given), run once per test module: its metrics. With OSN_RUNS=DIR,
+    the metrics of an earlier run where DIR has them (an `osn report --preset cpu --out DIR`: DIR/<notebook>/; a run
+    given data: DIR/<notebook>-<the data folder's name>/), so that the bars are checked on the report's runs."""
+    runs, earlier = {}, os.environ.get("OSN_RUNS")
 
     def run(name: str, **parameters) -> dict:
         key = (name, *sorted(parameters.items()))
         if key not in runs:
-            runs[key] = execute(name, tmp_path_factory.mktemp(name) / name, **parameters)
+            folder = Path(earlier or ".") / "-".join([name, *(Path(v).name for v in parameters.values())])
+            runs[key] = (json.loads((folder / "metrics.json").read_text()) if earlier and folder.is_dir() else
+                         execute(name, tmp_path_factory.mktemp(name) / name, **parameters))
         return runs[key]
     return run
 

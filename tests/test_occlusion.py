@@ -1,10 +1,7 @@
-"""The left-right check and the fill from the background (osn.occlusion), and that the online loop reports the
-filled map without changing what it learns."""
+"""The left-right check and the fill from the background (osn.occlusion) that SGBM's maps get."""
 import numpy as np
 
-from osn import Config, Session, run_online
-from osn.data import random_dot
-from osn.occlusion import fill_holes, fill_occlusions, left_right_check
+from osn.occlusion import fill_holes, left_right_check
 
 
 def test_fill_holes_takes_the_smaller_nearest_valid_neighbour_of_each_row():
@@ -34,22 +31,3 @@ def test_the_check_confirms_the_pixels_both_views_see():
     for disp in (left, guessed):                             # an occluded pixel is never confirmed, right or wrong
         assert np.array_equal(left_right_check(disp, right), seen)
 
-
-def test_occluded_guesses_are_filled_from_the_background_and_the_rest_kept():
-    left, right, occluded = scene()
-    guessed = np.where(occluded, 6.0, left)
-    assert np.array_equal(fill_occlusions(guessed, right), left)
-    assert np.array_equal(fill_occlusions(left, right), left)
-    broken = np.full_like(left, np.nan)
-    assert np.isnan(fill_occlusions(broken, broken)).all()
-
-
-def test_the_online_loop_reports_the_filled_map_and_learns_the_same():
-    frames = list(random_dot(frames=3, height=32, width=64, max_disp=16))   # at the network's size: no resize
-    cfg = Config(height=32, width=64, max_disp=16)
-    raw = list(run_online(Session.create(cfg), frames))
-    filled = list(run_online(Session.create(cfg.replace(fill_occlusions=True)), frames))
-    for r, f in zip(raw, filled):
-        assert r.loss == f.loss and np.array_equal(r.disp_right, f.disp_right)
-        assert np.array_equal(f.disp, fill_occlusions(r.disp, r.disp_right))
-    assert any(not np.array_equal(r.disp, f.disp) for r, f in zip(raw, filled))

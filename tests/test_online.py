@@ -7,7 +7,7 @@ import torch
 
 from conftest import SHARED_DATA, needs_shared
 from osn import Config, Session, load_checkpoint, run_online, save_checkpoint
-from osn.data import Frame, middlebury, random_dot, repeat
+from osn.data import middlebury, random_dot, repeat
 
 CFG = Config(height=32, width=64, max_disp=16)
 
@@ -24,10 +24,10 @@ def test_every_parameter_gets_a_gradient():
     session = Session.create(CFG)
     frames = list(video(2))
     list(run_online(session, frames[:1]))             # a first frame, so the cLSTM state is not zero
-    from osn.loss import self_supervised_loss
+    from osn.loss import LossWeights, self_supervised_loss
     from osn.online import to_input
     left, right = to_input(frames[1].left, CFG), to_input(frames[1].right, CFG)
-    loss, _ = self_supervised_loss(left, right, session.model(left, right, max_disp=16), CFG)
+    loss, _ = self_supervised_loss(left, right, session.model(left, right, max_disp=16), LossWeights.of(CFG))
     loss.backward()
     missing = [n for n, p in session.model.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
     assert not missing
@@ -69,7 +69,7 @@ def test_the_blocks_cover_every_weight_once():
 
 
 def test_mad_updates_the_one_block_it_names_and_nothing_else():
-    session = Session.create(CFG.replace(adapt="mad", prior_frames=2))
+    session = Session.create(CFG.replace(adapt="mad", startup_frames=2))
     warm_up = list(run_online(session, video(2)))      # all blocks while the prior fades (and past the first
     assert [r.status for r in warm_up] == ["updated", "updated"]   # frame's zero gradients)
     seen = set()
@@ -179,8 +179,8 @@ def test_learning_on_a_real_middlebury_pair_does_not_collapse():
     assert results[-1].disp[valid].std() > 0.5 * pair.disp[valid].std()
 
 
-def test_the_matching_prior_fades_out_over_prior_frames_and_never_with_0():
-    fading = [("prior" in r.parts) for r in run_online(Session.create(CFG.replace(prior_frames=3)), video(5))]
+def test_the_matching_prior_fades_out_over_startup_frames_and_never_with_0():
+    fading = [("prior" in r.parts) for r in run_online(Session.create(CFG.replace(startup_frames=3)), video(5))]
     assert fading == [True, True, True, False, False]
-    kept = [("prior" in r.parts) for r in run_online(Session.create(CFG.replace(prior_frames=0)), video(5))]
+    kept = [("prior" in r.parts) for r in run_online(Session.create(CFG.replace(startup_frames=0)), video(5))]
     assert all(kept)

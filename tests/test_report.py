@@ -107,6 +107,25 @@ def test_figures_are_copied_beside_the_report_and_linked(run):
     assert not (to.parent / "figures" / FAILED).exists()
 
 
+def test_the_figures_of_a_run_on_outside_data_are_not_copied(run, tmp_path):
+    """A run given `data` draws its figures from a dataset the project does not publish: the report names them and
+    leaves them in the output folder, and the figures of another report beside it stay."""
+    _, out, _ = run
+    folder = tmp_path / "out"
+    shutil.copytree(out, folder)
+    nb = json.loads((folder / "prime.ipynb").read_text())
+    nb["metadata"]["papermill"]["parameters"]["data"] = "/elsewhere/kitti"
+    (folder / "prime.ipynb").write_text(json.dumps(nb))
+    kept = tmp_path / "docs" / "figures" / "prime" / "kept.png"
+    kept.parent.mkdir(parents=True)
+    kept.write_bytes(b"another report's figure")
+    assert build("--from", str(folder), "--to", str(tmp_path / "docs" / "real.md")) == 1   # sceneflow failed
+    text = section((tmp_path / "docs" / "real.md").read_text(), "prime")
+    figures = json.loads((folder / "prime" / "metrics.json").read_text())["figures"]
+    assert figures and all(f"*{f}: in `{folder / 'prime'}`, not copied here" in text for f in figures)
+    assert "![" not in text and sorted(p.name for p in kept.parent.iterdir()) == ["kept.png"]
+
+
 def test_the_header_names_the_commit_the_command_and_the_parameters(run):
     _, out, to = run
     text = to.read_text()

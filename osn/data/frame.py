@@ -22,16 +22,26 @@ class Frame:
     condition: str | None = None        # e.g. "spring", "dawn", "night"
 
 
+def resize_image(image: np.ndarray, height: int, width: int) -> np.ndarray:
+    """An image at (height, width): by area where it shrinks both ways, else bilinear; the network's input and a
+    frame's views are resized by this one rule."""
+    if image.shape[:2] == (height, width):
+        return image
+    h, w = image.shape[:2]
+    interp = cv2.INTER_AREA if height <= h and width <= w else cv2.INTER_LINEAR
+    return cv2.resize(image, (width, height), interpolation=interp)
+
+
 def resize_frame(frame: Frame, height: int, width: int) -> Frame:
-    """Images by area (down) or bilinear (up); ground truth by nearest neighbour, disparity times the width ratio."""
+    """Images by resize_image; ground truth by nearest neighbour, disparity times the width ratio (a predicted map
+    goes the other way by osn.metrics.to_resolution: bilinear, as it is dense and smooth)."""
     h, w = frame.left.shape[:2]
     if (h, w) == (height, width):
         return frame
     ratio = width / w
-    interp = cv2.INTER_AREA if height <= h and width <= w else cv2.INTER_LINEAR
 
     def image(a):
-        return np.clip(cv2.resize(a, (width, height), interpolation=interp), 0.0, 1.0).astype(np.float32)
+        return np.clip(resize_image(a, height, width), 0.0, 1.0).astype(np.float32)
 
     def nearest(a):
         return cv2.resize(a, (width, height), interpolation=cv2.INTER_NEAREST_EXACT)

@@ -48,7 +48,7 @@ def _raw_drive(drive: Path, velodyne: bool) -> FrameSequence:
         if (annotated / f"{stem}.png").is_file():
             depth, valid = read_kitti_png(annotated / f"{stem}.png")               # same encoding: depth = v / 256
             check_size(depth, shape, annotated / f"{stem}.png")
-            return np.where(valid, focal * baseline / depth, np.nan).astype(np.float32), valid
+            return np.where(valid, disparity_of_depth(depth, focal, baseline), np.nan).astype(np.float32), valid
         if projection is not None and (scans / f"{stem}.bin").is_file():
             return velodyne_disparity(read_velodyne(scans / f"{stem}.bin"), projection, shape=shape, focal=focal,
                                       baseline=baseline)
@@ -143,10 +143,15 @@ def stereo_geometry(p2: np.ndarray, p3: np.ndarray) -> tuple[float, float]:
     return float(p2[0, 0]), float((p2[0, 3] - p3[0, 3]) / p2[0, 0])
 
 
+def disparity_of_depth(depth, focal: float, baseline: float):
+    """Disparity (px) of a depth (m) in a rectified pair: focal (px) x baseline (m) / depth; also depth of disparity."""
+    return focal * baseline / depth
+
+
 def velodyne_disparity(points: np.ndarray, projection: np.ndarray, *, shape, focal: float,
                        baseline: float) -> tuple[np.ndarray, np.ndarray]:
     """Project (N, >=3) points with a 3x4 matrix to pixels (rounded, 0-based); the nearest point per pixel wins;
-    disparity = focal * baseline / z, z the depth in the projecting camera. Points with z <= 0 are dropped."""
+    disparity_of_depth(z), z the depth in the projecting camera. Points with z <= 0 are dropped."""
     h, w = shape[:2]
     uvz = np.c_[points[:, :3], np.ones(len(points))] @ projection.T              # (N, 3)
     z = uvz[:, 2]
@@ -160,7 +165,7 @@ def velodyne_disparity(points: np.ndarray, projection: np.ndarray, *, shape, foc
     pixel, z = pixel[order], z[order]
     first = np.r_[True, pixel[1:] != pixel[:-1]]
     disp = np.full(h * w, np.nan, np.float32)
-    disp[pixel[first]] = focal * baseline / z[first]
+    disp[pixel[first]] = disparity_of_depth(z[first], focal, baseline)
     disp = disp.reshape(h, w)
     return disp, np.isfinite(disp)
 
