@@ -71,12 +71,12 @@ def make_config(preset: str, changes: dict, height: int | None) -> Config:
     return cfg
 
 
-def summary(run, *, last: int) -> dict:
-    """Each metric's mean over the run's last `last` frames."""
-    return {k: run.mean(key, -last) for k, key in METRICS.items()}
+def summary(run, *, last: int | None) -> dict:
+    """Each metric's mean over the run's last `last` frames (None: its last 10 %, as the notebooks score)."""
+    return {k: run.tail(key) if last is None else run.mean(key, -last) for k, key in METRICS.items()}
 
 
-def row(scene: str, kind: str, cfg: Config, frames: int, truth: str, osn_run, sgbm_run, *, last: int) -> dict:
+def row(scene: str, kind: str, cfg: Config, frames: int, truth: str, osn_run, sgbm_run, *, last=None) -> dict:
     mine, theirs = summary(osn_run, last=last), summary(sgbm_run, last=len(sgbm_run.rows))
     return {"scene": scene, "kind": kind, "size": f"{cfg.height}x{cfg.width}", "frames": frames, "ground truth": truth,
             **{f"osn {k}": v for k, v in mine.items()}, **{f"sgbm {k}": v for k, v in theirs.items()},
@@ -125,8 +125,7 @@ def repeated(kind: str, pairs, cfg: Config, frames: int, wanted) -> list[dict]:
             continue
         c = scene_config(cfg, pair)
         osn_run = run_osn(Session.create(c), repeat(pair, frames), desc=f"{pair.name} osn")
-        rows.append(row(pair.name, kind, c, frames, "dense", osn_run, run_sgbm(c, [pair], desc=f"{pair.name} sgbm"),
-                        last=max(1, -(-frames // 10))))
+        rows.append(row(pair.name, kind, c, frames, "dense", osn_run, run_sgbm(c, [pair], desc=f"{pair.name} sgbm")))
     return rows
 
 

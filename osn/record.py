@@ -40,6 +40,11 @@ def last(rows: list, fraction: float = TAIL) -> list:
     return rows[-max(1, math.ceil(fraction * len(rows))):] if rows else []
 
 
+def first(rows: list, fraction: float = TAIL) -> list:
+    """The first `fraction` of the rows, as many as last() gives."""
+    return rows[:len(last(rows, fraction))]
+
+
 def means(rows: list[dict], keys=None, *, skip=("frame", "seconds")) -> dict[str, float]:
     """The mean of the finite values of each numeric column (keys, default: every one not in skip); nan where a
     column has none."""

@@ -47,3 +47,8 @@ def test_the_summary_means_skip_the_frame_index_and_ignore_what_is_not_finite():
     assert s["mean"]["loss"] == 1.0 and s["mean"]["epe"] == pytest.approx(9.5)
     assert s["mean_last_10pct"]["epe"] == pytest.approx(18.5)
     assert record.summary([{"frame": 0, "loss": math.nan, "seconds": 1.0}])["mean"]["loss"] is None   # JSON null
+
+
+def test_the_first_10_percent_is_as_long_as_the_last():
+    rows = [row(i) for i in range(25)]
+    assert record.first(rows) == rows[:3] and len(record.first(rows)) == len(record.last(rows))
