@@ -33,18 +33,8 @@ from . import record, report
 from .baselines import run_sgbm, sgbm
 from .checkpoint import checkpoint_config, load_checkpoint, save_checkpoint
 from .config import ARCHITECTURE, PRESETS, Config, field_help
-from .data import (
-    LAYOUTS,
-    SPECS,
-    DataError,
-    FrameSequence,
-    StereoVideo,
-    folder,
-    open_source,
-    repeat,
-    resize_frame,
-    write_kitti_png,
-)
+from .data import (LAYOUTS, SPECS, DataError, FrameSequence, StereoVideo, folder, open_source, repeat, resize_frame,
+                   write_kitti_png)
 from .errors import NoGPU, OsnError, UsageError
 from .online import FrameResult, Session, network_max_disp, run_online
 from .plot import colorize_disparity

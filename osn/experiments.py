@@ -18,15 +18,7 @@ import torch
 from . import baselines, record
 from .checkpoint import checkpoint_config, load_checkpoint, save_checkpoint
 from .config import ADDITIONS, LABELS, METHODS, PRESETS, Config, method_of
-from .data import (
-    FrameSequence,
-    driving,
-    kitti_odometry,
-    kitti_raw,
-    middlebury,
-    motorcycle,
-    repeat,
-)
+from .data import FrameSequence, driving, kitti_odometry, kitti_raw, middlebury, motorcycle, repeat
 from .errors import MissingData, UsageError
 from .metrics import finite_mean
 from .online import Session, run_online
@@ -184,8 +176,7 @@ def _collect(method, start, frames, keep, desc, session=None) -> Run:
             last = r
     if last is not None:
         disps[last.index] = last.disp
-    rows = recorder.rows
-    return Run(method, rows, disps, session)
+    return Run(method, recorder.rows, disps, session)
 
 
 def reconstruct_left(frame, disp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

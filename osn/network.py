@@ -12,6 +12,7 @@ from .matchnet import MatchNet
 from .upsample import ConvexUpsampler
 from .volume import soft_argmin
 
+
 # modules chosen by name (nanoGPT's _init_weights): a residual block's last conv and the upsampler's logits start at
 # zero weight (each block the identity, Goyal et al. 2017; the upsampler as bilinear); the cLSTM gates and the
 # upsampler's logits keep the bias their constructors set (the forget gate open; bilinear_logits)
