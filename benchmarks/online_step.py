@@ -76,11 +76,9 @@ def sync(device: str) -> None:
 
 def mode_config(cfg: Config, mode: str) -> Config:
     """The config of a row: adapt from the mode's name; +amp: bfloat16 autocast; +reference: Config.fast off (the
-    same computation by the reference path). The guard's spike test is off (spike_factor 0), so that no timed
-    update is skipped."""
+    same computation by the reference path)."""
     adapt, _, extra = mode.partition("+")
-    return cfg.replace(adapt="none" if adapt == "forward" else adapt, amp=extra == "amp", fast=extra != "reference",
-                       spike_factor=0.0)
+    return cfg.replace(adapt="none" if adapt == "forward" else adapt, amp=extra == "amp", fast=extra != "reference")
 
 
 def steady(session: Session) -> Session:

@@ -17,14 +17,14 @@ KEYS = {"config", "model", "optimizer", "lstm", "frames_seen"}
 
 
 def save_checkpoint(session: Session, path: str | Path) -> None:
-    """Weights, optimizer, config, cLSTM states, frame count and the guard's memory (running loss, failures, the
+    """Weights, optimizer, config, cLSTM states, frame count and the guard's memory (failures, the
     last good weights): enough to continue exactly where it stopped. Written to a temporary file first and then
     renamed over `path`, so that a kill during the write leaves the previous checkpoint whole."""
     path = Path(path)
     good = None if session.good is None else [t.detach().cpu() for t in session.good[1]]
     state = {"config": dataclasses.asdict(session.cfg), "model": session.model.state_dict(),
              "optimizer": session.optimizer.state_dict(), "lstm": [c.state for c in lstm_cells(session.model)],
-             "frames_seen": session.frames_seen, "updates": session.updates, "loss_mean": session.loss_mean,
+             "frames_seen": session.frames_seen, "updates": session.updates,
              "failures": session.failures, "mad": session.mad, "good": good}
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -72,7 +72,7 @@ def load_checkpoint(path: str | Path, **overrides) -> Session:
     dev = session.cfg.device
     for cell, state in zip(lstm_cells(session.model), ckpt["lstm"]):
         cell.state = None if state is None else tuple(s.to(dev) for s in state)
-    session.frames_seen, session.loss_mean = ckpt["frames_seen"], ckpt["loss_mean"]
+    session.frames_seen = ckpt["frames_seen"]
     session.updates, session.mad = ckpt["updates"], ckpt["mad"]
     session.failures = ckpt.get("failures", 0)          # checkpoints before the guard's state was saved: a fresh guard
     if ckpt.get("good") is not None:

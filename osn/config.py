@@ -42,8 +42,8 @@ class Config:
     lr: float = 5e-4                # osn: 5e-4 with momentum 0.5, the same step along a steady gradient; §5: 1e-3
     rms_momentum: float = 0.5       # osn: momentum, against a repeated pair's bursts of rising loss; §5: none
     rms_decay: float = 0.9          # paper silent: RMSProp decay, TensorFlow's default (the paper's framework)
-    spike_factor: float = 5.0       # osn: a loss above this multiple of its running mean skips the update; 0: never
-    max_failures: int = 5           # osn: consecutive skipped updates before the last good weights are restored
+    max_failures: int = 5           # osn: consecutive updates skipped (a non-finite loss or gradient, or a zero
+                                    # gradient) before the last good weights are restored
     # the run
     height: int = 256               # network input height; §5: "all images rescaled to 256x512"
     width: int = 512                # network input width
@@ -67,7 +67,7 @@ class Config:
         positive = ("height", "width", "features", "feature_layers", "scale", "match_channels", "lstm_kernel",
                     "loss_scales", "lr", "prior_temperature", "max_failures")
         weights = ("mu", "lambda1", "lambda2", "census", "matching_prior", "upsample_guide",
-                   "startup_frames", "spike_factor")
+                   "startup_frames")
         for name in positive + weights:
             value, strict = getattr(self, name), name in positive
             if not (0 < value < float("inf") if strict else 0 <= value < float("inf")):
@@ -122,7 +122,7 @@ ARCHITECTURE = ("features", "feature_layers", "scale", "match_channels", "lstm",
 # the works it builds on) and osn's defaults. Each sets the same fields, those where they differ.
 METHODS = {
     "paper": dict(upsample="bilinear", upsample_guide=0.0, census=0.0, loss_scales=1, loss_scales_kept=1,
-                  matching_prior=0.0, lr=1e-3, rms_momentum=0.0, spike_factor=0.0),
+                  matching_prior=0.0, lr=1e-3, rms_momentum=0.0),
 }
 METHODS["osn"] = {name: getattr(Config(), name) for name in METHODS["paper"]}
 # osn's additions in the order of the fields above: (the fields each sets to osn's value, the scenes it was chosen on,
@@ -135,7 +135,6 @@ ADDITIONS = {
     "pyramid": (("loss_scales", "loss_scales_kept"), EARLY),
     "matching prior": (("matching_prior",), EARLY + ("random dots",)),
     "momentum": (("lr", "rms_momentum"), EARLY),
-    "spike guard": (("spike_factor",), ()),
 }
 LABELS = {"paper": "osn, the paper's method", "osn": "osn (defaults)", "sgbm": "StereoSGBM"}
 

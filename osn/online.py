@@ -26,14 +26,13 @@ from .network import OpenStereoNet
 @dataclass
 class Session:
     """What the online learner carries from frame to frame: the network (with its cLSTM states), the optimizer,
-    the config, the guard's memory (running loss, consecutive failures, last good weights) and MAD's (see
+    the config, the guard's memory (consecutive failures, last good weights) and MAD's (see
     `choose_block`)."""
     cfg: Config
     model: OpenStereoNet
     optimizer: torch.optim.Optimizer
     frames_seen: int = 0
     updates: int = 0                # frames whose update was attempted: the matching prior fades over these
-    loss_mean: float | None = None
     failures: int = 0
     mad: dict = field(default_factory=lambda: {"scores": None, "last": None, "losses": None})
     good: tuple[list, list] | None = field(default=None, repr=False)   # (live tensors, their saved copies)
@@ -104,9 +103,9 @@ def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
 
     The prediction is recorded and scored before this frame's update, as all online peers do. A frame that is
     not updated (adapt "none", or between every:K's updates) is predicted without autograd and its loss is
-    recorded without the matching prior. An update is skipped when the loss is non-finite or above
-    cfg.spike_factor x its running mean; after cfg.max_failures consecutive skips the last weights that gave a
-    good loss are restored and the cLSTMs reset.
+    recorded without the matching prior. An update is skipped when the loss or the gradient is non-finite or the
+    gradient is zero; after cfg.max_failures consecutive skips the last weights that gave a good loss are restored
+    and the cLSTMs reset.
     """
     cfg, model = session.cfg, session.model
     kind, every = cfg.schedule()
@@ -213,9 +212,6 @@ def _update(session: Session, loss: torch.Tensor, value: float) -> str:
     problem = None
     if not math.isfinite(value):
         problem = "non-finite loss"
-    elif (cfg.spike_factor > 0 and session.loss_mean is not None and session.frames_seen > 10
-          and value > cfg.spike_factor * session.loss_mean):
-        problem = f"loss spike ({value:.3g} > {cfg.spike_factor:g} x {session.loss_mean:.3g})"
     if problem is None:
         remember_good(session)
         opt.zero_grad(set_to_none=True)
@@ -228,9 +224,6 @@ def _update(session: Session, loss: torch.Tensor, value: float) -> str:
         else:
             start_mean_square(opt)
             opt.step()
-    if math.isfinite(value):  # the running mean follows the loss, so a lasting change of scene is accepted
-        rate = 0.1 if problem is None else 0.3
-        session.loss_mean = value if session.loss_mean is None else (1 - rate) * session.loss_mean + rate * value
     if problem is None:
         session.failures = 0
         return "updated"

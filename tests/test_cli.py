@@ -138,7 +138,7 @@ def test_help_lists_every_config_field(capsys):
     assert main(["run", "--help"]) == 0
     text = capsys.readouterr().out
     for flag in ("--height", "--max-disp", "--lr", "--seed", "--device", "--no-lstm", "--no-backprop",
-                 "--lstm-kernel", "--spike-factor"):
+                 "--lstm-kernel", "--max-failures"):
         assert flag in text
 
 

@@ -157,7 +157,7 @@ def test_synthia_from_the_primed_checkpoints(primed, tmp_path):
 
 def test_ablation(primed, tmp_path):
     """The LSTM nets from the prime notebook, the no-LSTM nets primed in the notebook; the four types and the four
-    comparisons of each method."""
+    comparisons of each method, and SGBM's row."""
     out = tmp_path / "ablation"
     checkpoints = ",".join(str(primed[1] / f"prime_{m}.pt") for m in LEARNERS)
     metrics = execute("ablation", out, **TINY, checkpoint=checkpoints)
@@ -175,6 +175,8 @@ def test_ablation(primed, tmp_path):
         for e in effects:   # each comparison is of the two types it names
             on, off = (int(t) for t in e["types"].split(" against "))
             assert e["with"] == metrics["types"][m][str(on)]["epe"] and e["without"] == metrics["types"][m][str(off)]["epe"]
+    check_kitti(metrics["sgbm"])   # SGBM once on the same test video: the reference row
+    check_rows(metrics["tables"]["ablation"], METHODS)
     check_rows(metrics["tables"]["ablation_effects"], LEARNERS)
     check_figures(out, metrics)
 
