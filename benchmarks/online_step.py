@@ -10,7 +10,7 @@ reference path, Config.fast off: the feature volume built and convolved, contigu
 first frames, while the aids are on: the prior costs a full-resolution warping-error volume), "mad" (one block per
 frame), "every:4", "none" (prediction and loss), and "full+amp" (bfloat16 autocast). Seconds are the mean over the
 timed frames (mad's and every:K's steps differ from frame to frame), FLOPs the mean over as many frames as a mode's
-cycle has. Each row runs in a fresh process, so that its peak memory is its own: torch's peak allocation on CUDA, on
+cycle has. Each row runs in a fresh process (but with --smallest, a test run), so that its peak memory is its own: torch's peak allocation on CUDA, on
 CPU the process's peak RSS above its RSS when the row starts (the peak reset there; the model, optimizer and frames
 count). The frames are random dots at the network size, D = width / 4 (64 at 128x256, 128 at 256x512). FLOPs are
 FlopCounterMode's (convolutions and matmuls; elementwise ops are not counted).
@@ -271,7 +271,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--frames", type=int, default=12, help="timed frames per row (the mean is reported)")
     p.add_argument("--warmup", type=int, default=2, help="untimed frames before them")
     p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
-    p.add_argument("--smallest", action="store_true", help="one tiny size (64x128, 4 frames, 1 warm-up): a test run")
+    p.add_argument("--smallest", action="store_true", help="a test run: one tiny size (32x128, 2 frames, 1 warm-up), "
+                   "every row in this process")
     p.add_argument("--json", metavar="FILE", help="also write both tables and the machine's figures here (the shape "
                                                    "osn report --speed reads: osn.report.write_speed)")
     args = p.parse_args(argv)
@@ -280,7 +281,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     if args.smallest:
-        args.sizes, args.frames, args.warmup = "64x128", 4, 1
+        args.sizes, args.frames, args.warmup = "32x128", 2, 1
     modes = args.modes.split(",")
     if unknown := set(modes) - set(MODES):
         p.error(f"--modes: unknown {', '.join(sorted(unknown))}; valid: {', '.join(MODES)}")
@@ -292,8 +293,11 @@ def main(argv: list[str] | None = None) -> None:
     for h, w in sizes:
         cfg = Config(height=h, width=w, max_disp=w // 4, device=args.device)
         for mode in modes:
-            with concurrent.futures.ProcessPoolExecutor(1, mp_context=spawn) as pool:
-                r = pool.submit(measure_row, cfg, mode, args.frames, args.warmup, args.threads).result()
+            if args.smallest:
+                r = measure_row(cfg, mode, args.frames, args.warmup, args.threads)
+            else:
+                with concurrent.futures.ProcessPoolExecutor(1, mp_context=spawn) as pool:
+                    r = pool.submit(measure_row, cfg, mode, args.frames, args.warmup, args.threads).result()
             rows.append((f"{h}x{w}", network_max_disp(cfg, w), mode, r))
         part_rows += [(f"{h}x{w}", *part) for part in breakdown(cfg, warmup=args.warmup)]
     peak, memory_rate = max(peak, matmul_rate(args.device)), bandwidth(args.device)  # the rate before or after

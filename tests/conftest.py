@@ -1,8 +1,17 @@
-"""Shared test helpers: where the real dataset samples live (../shared/data), and a marker for tests that need them."""
+"""Shared test helpers: where the real dataset samples live (../shared/data), and a marker for tests that need them.
+
+The suite runs in one process per core (pytest-xdist, pyproject's addopts), so each process and every notebook kernel
+or benchmark it starts computes on one thread: more threads than cores make torch's threads wait on each other,
+many times slower."""
 import os
 from pathlib import Path
 
-import pytest
+os.environ["OMP_NUM_THREADS"] = "1"     # before torch is imported: this process and its children
+
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
+torch.set_num_threads(1)
 
 SHARED_DATA = Path(os.environ.get("OSN_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 needs_shared = pytest.mark.skipif(not SHARED_DATA.is_dir(), reason="../shared/data is absent")

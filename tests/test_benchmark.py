@@ -1,6 +1,7 @@
 """The benchmarks' --smallest runs print their tables with every column and finite, consistent numbers."""
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -25,6 +26,13 @@ def tables(stdout: str) -> list[list[dict]]:
     return found
 
 
+def run(script: str, *args: str) -> subprocess.CompletedProcess:
+    """A benchmark in a subprocess, its output captured; torch's default there is 2 threads (OMP_NUM_THREADS), so
+    that a --threads the benchmark honours can be seen."""
+    return subprocess.run([sys.executable, str(BENCHMARKS / script), *args], capture_output=True, text=True,
+                          timeout=300, check=True, env={**os.environ, "OMP_NUM_THREADS": "2"})
+
+
 def number(text: str) -> float:
     return float(text.replace(",", "").rstrip("%"))
 
@@ -41,10 +49,8 @@ def printed_as(cell: str, value) -> bool:
 
 
 def test_online_step_prints_the_modes_and_the_parts(tmp_path):
-    proc = subprocess.run([sys.executable, str(BENCHMARKS / "online_step.py"), "--smallest", "--threads", "2",
-                           "--json", str(tmp_path / "step.json")], capture_output=True, text=True, timeout=300,
-                          check=True)
-    assert proc.stdout.startswith("torch ") and "2 threads" in proc.stdout.splitlines()[0]
+    proc = run("online_step.py", "--smallest", "--threads", "1", "--json", str(tmp_path / "step.json"))
+    assert proc.stdout.startswith("torch ") and "1 threads" in proc.stdout.splitlines()[0]
     modes, parts = tables(proc.stdout)
     assert list(modes[0]) == COLUMNS and list(parts[0]) == PART_COLUMNS
     assert [r["mode"] for r in modes] == ["forward", "full", "full+reference", "full+prior", "mad", "every:4",
@@ -68,7 +74,7 @@ def test_online_step_prints_the_modes_and_the_parts(tmp_path):
     # --json: the same tables unrounded (osn report --speed reads them), the machine's rates beside them
     result = json.loads((tmp_path / "step.json").read_text())
     assert result["machine"]["float32 matmul GFLOP/s"] > 0 and result["machine"]["memory bandwidth GB/s"] > 0
-    assert "--smallest" in result["command"] and result["machine"]["threads"] == 2
+    assert "--smallest" in result["command"] and result["machine"]["threads"] == 1
     for name, printed in (("modes", modes), ("parts", parts)):
         table = result["tables"][name]
         assert table["columns"] == list(printed[0]) and len(table["rows"]) == len(printed)
@@ -76,9 +82,8 @@ def test_online_step_prints_the_modes_and_the_parts(tmp_path):
 
 
 def test_adapt_modes_prints_error_and_speed_per_mode():
-    proc = subprocess.run([sys.executable, str(BENCHMARKS / "adapt_modes.py"), "--sources", "driving",
-                           "--modes", "full,every:2,none", "--frames", "4", "--height", "32", "--width", "64",
-                           "--threads", "2"], capture_output=True, text=True, timeout=300, check=True)
+    proc = run("adapt_modes.py", "--sources", "driving", "--modes", "full,every:2,none", "--frames", "4",
+               "--height", "32", "--width", "64", "--threads", "1")
     [rows] = tables(proc.stdout)
     assert [(r["source"], r["mode"], r["updates"]) for r in rows] == [("driving", "full", "4"),
                                                                        ("driving", "every:2", "2"),
@@ -89,10 +94,8 @@ def test_adapt_modes_prints_error_and_speed_per_mode():
 
 def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
     out = tmp_path / "real.json"
-    proc = subprocess.run([sys.executable, str(BENCHMARKS / "real_scenes.py"), "--data", str(shared_data),
-                           "--height", "32", "--frames", "2", "--kitti-frames", "2", "--passes", "2",
-                           "--scenes", "tsukuba,kitti,dmb", "--threads", "2", "--json", str(out)],
-                          capture_output=True, text=True, timeout=300, check=True)
+    proc = run("real_scenes.py", "--data", str(shared_data), "--height", "32", "--frames", "2", "--kitti-frames",
+               "2", "--passes", "2", "--scenes", "tsukuba,kitti,dmb", "--threads", "1", "--json", str(out))
     result = json.loads(out.read_text())
     table = result["tables"]["real_scenes"]
     assert set(result) >= {"title", "machine", "config"} and result["config"]["fields"]["height"] == 32
@@ -108,9 +111,8 @@ def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
 
 def test_long_run_prints_memory_and_speed_at_the_start_and_the_end(tmp_path):
     out = tmp_path / "long_run.json"
-    proc = subprocess.run([sys.executable, str(BENCHMARKS / "long_run.py"), "--frames", "4", "--height", "32",
-                           "--width", "64", "--threads", "1", "--checkpoint-every", "2", "--json", str(out)],
-                          capture_output=True, text=True, timeout=300, check=True)
+    proc = run("long_run.py", "--frames", "4", "--height", "32", "--width", "64", "--threads", "1",
+               "--checkpoint-every", "2", "--json", str(out))
     [rows] = tables(proc.stdout)
     assert [r["frames"] for r in rows] == ["1-1", "2-2", "3-3", "4-4"]
     assert all(number(r["RSS (MiB)"]) > 10 and number(r["s/frame"]) > 0 for r in rows), rows

@@ -158,7 +158,6 @@ def test_learning_happens_on_a_random_dot_video():
     pixels, the ones the photometric loss can learn (measured 2026-12-14 with the upsampler's guide: EPE 6.0 px over
     the first 5 frames, 0.98 px over the last 10; 1.64 px over all pixels). The paper's data term, as the random-dot
     notebook runs it: with the census part (osn's default) the same run ends at 3.8 px (2026-12-17)."""
-    torch.set_num_threads(2)
     cfg = Config(height=64, width=128, max_disp=24, census=0.0)
     epe = [r.metrics["epe_noc"] for r in run_online(Session.create(cfg), random_dot(frames=120, height=64, width=128,
                                                                                       max_disp=24, seed=3))]
