@@ -13,6 +13,8 @@
   as a --frames video (§5.4's protocol, osn.experiments.scene_config: the scene's aspect ratio at --height and its
   disparity range); osn's row is the mean over the last 10 % of the repeats, at the ground truth's size.
 SGBM (osn.baselines.sgbm at the network's input size) is scored on the same frames the same way.
+With --maps DIR, one figure per scene (DIR/<scene>.png): the last frame osn saw, its map and SGBM's (and the
+ground truth or the pseudo ground truth); drawn from the datasets, so not for publishing.
 The table goes to stdout (Markdown) and, with --json, to a file: {"title", "machine", "config", "tables":
 {"real_scenes": {"columns", "rows"}, "kitti_frames": {...}}}.
 """
@@ -28,12 +30,14 @@ import types
 import typing
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from osn.baselines import sgbm_pseudo_gt
 from osn.config import PRESETS, Config
 from osn.data import FrameSequence, middlebury, repeat, sceneflow
 from osn.experiments import kitti_sequences, run_osn, run_sgbm, scene_config
+from osn.plot import image_row
 from osn.record import markdown, plain
 from osn.online import Session
 
@@ -88,7 +92,24 @@ def played(i: int, n: int) -> int:
     return i % n if (i // n) % 2 == 0 else n - 1 - i % n
 
 
-def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted) -> tuple[list[dict], list[dict]]:
+def draw(maps: Path | None, name: str, frame, osn_disp, sgbm_disp, truth: str) -> None:
+    """The figure of --maps: the frame's left view, osn's and SGBM's maps, the ground truth (unknown pixels black)."""
+    if maps is None:
+        return
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    gt = np.where(frame.valid, frame.disp, np.nan) if frame.valid is not None else frame.disp
+    images = {frame.name: frame.left, "osn": osn_disp, "StereoSGBM": sgbm_disp, truth: gt}
+    fig, axes = plt.subplots(2, 2, figsize=(12, 12 * frame.left.shape[0] / frame.left.shape[1] + 0.8))
+    image_row(images, axes=axes, reference=truth)
+    maps.mkdir(parents=True, exist_ok=True)
+    fig.savefig(maps / f"{name}.png", dpi=100, bbox_inches="tight")
+    plt.close(fig)
+
+
+def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted,
+          maps: Path | None = None) -> tuple[list[dict], list[dict]]:
     """Rows for each KITTI drive under path, and one row per frame and pass."""
     rows, frame_rows = [], []
     for name, seq in kitti_sequences(path):
@@ -106,7 +127,10 @@ def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted) -> 
 
         video = FrameSequence(passes * n, load)
         osn_run = run_osn(Session.create(cfg), video, desc=f"{name} osn")
-        sgbm_run = run_sgbm(cfg, video.head(n), desc=f"{name} sgbm")
+        last = played(passes * n - 1, n)
+        sgbm_run = run_sgbm(cfg, video.head(n), keep=(last,), desc=f"{name} sgbm")
+        draw(maps, name, video[passes * n - 1], osn_run.disps[passes * n - 1], sgbm_run.disps[last],
+             "SGBM pseudo ground truth")
         density = 100 * sum(float(valid.mean()) for _, valid in truth.values()) / n
         rows.append(row(name, "kitti raw", cfg, passes * n, f"SGBM pseudo, {density:.0f} % of px", osn_run,
                         sgbm_run, last=n))
@@ -117,7 +141,7 @@ def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted) -> 
     return rows, frame_rows
 
 
-def repeated(kind: str, pairs, cfg: Config, frames: int, wanted) -> list[dict]:
+def repeated(kind: str, pairs, cfg: Config, frames: int, wanted, maps: Path | None = None) -> list[dict]:
     """§5.4: each pair repeated as a video, osn's last 10 % against SGBM on the pair."""
     rows = []
     for pair in pairs:
@@ -125,7 +149,9 @@ def repeated(kind: str, pairs, cfg: Config, frames: int, wanted) -> list[dict]:
             continue
         c = scene_config(cfg, pair)
         osn_run = run_osn(Session.create(c), repeat(pair, frames), desc=f"{pair.name} osn")
-        rows.append(row(pair.name, kind, c, frames, "dense", osn_run, run_sgbm(c, [pair], desc=f"{pair.name} sgbm")))
+        sgbm_run = run_sgbm(c, [pair], desc=f"{pair.name} sgbm")
+        draw(maps, pair.name, pair, osn_run.disps[frames - 1], sgbm_run.disps[0], "ground truth")
+        rows.append(row(pair.name, kind, c, frames, "dense", osn_run, sgbm_run))
     return rows
 
 
@@ -151,6 +177,7 @@ def main(argv: list[str] | None = None) -> dict:
                    "default: all")
     p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
     p.add_argument("--json", type=Path, help="write the tables and the run's settings here")
+    p.add_argument("--maps", type=Path, help="a figure per scene in this folder (not for publishing: the datasets')")
     args = p.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -162,10 +189,10 @@ def main(argv: list[str] | None = None) -> dict:
     rows, frame_rows = [], []
     if (args.data / "kitti_raw").is_dir():
         rows, frame_rows = kitti(args.data / "kitti_raw", cfg, passes=args.passes, most=args.kitti_frames,
-                                 wanted=wanted)
+                                 wanted=wanted, maps=args.maps)
     for kind, folder, reader in (("middlebury", "middlebury", middlebury), ("sceneflow", "sceneflow", sceneflow)):
         if (args.data / folder).is_dir():
-            rows += repeated(kind, reader(args.data / folder), cfg, args.frames, wanted)
+            rows += repeated(kind, reader(args.data / folder), cfg, args.frames, wanted, args.maps)
     title = (f"osn ({args.preset} preset{', ' if changes else ''}{', '.join(args.set)}) on the real scenes of "
              f"{args.data}: {args.frames} repeats per pair, KITTI {args.passes} pass(es)")
     result = {"title": title, "machine": machine(cfg),
