@@ -95,7 +95,8 @@ def test_adapt_modes_prints_error_and_speed_per_mode():
 def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
     out = tmp_path / "real.json"
     proc = run("real_scenes.py", "--data", str(shared_data), "--height", "32", "--frames", "2", "--kitti-frames",
-               "2", "--passes", "2", "--scenes", "tsukuba,kitti,dmb", "--threads", "1", "--json", str(out))
+               "2", "--passes", "2", "--scenes", "tsukuba,kitti,dmb", "--threads", "1", "--json", str(out),
+               "--maps", str(tmp_path / "maps"))
     result = json.loads(out.read_text())
     table = result["tables"]["real_scenes"]
     assert set(result) >= {"title", "machine", "config"} and result["config"]["fields"]["height"] == 32
@@ -105,6 +106,7 @@ def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
     for r in table["rows"]:
         assert list(r) == table["columns"] and r["size"].startswith("32x"), r
         assert all(0 <= r[f"{m} {k}"] < math.inf for m in ("osn", "sgbm") for k in ("photo", "EPE", "bad-1 %")), r
+    assert sorted(p.stem for p in (tmp_path / "maps").glob("*.png")) == sorted(r["scene"] for r in table["rows"])
     frames = result["tables"]["kitti_frames"]["rows"]
     assert [(f["pass"], f["frame"][-2:]) for f in frames] == [(1, "00"), (1, "01"), (2, "01"), (2, "00")][:len(frames)]
 
