@@ -8,15 +8,17 @@
   photometric_error) and, as a diagnostic that nothing learns from, EPE, bad-tau and D1 against a pseudo ground truth:
   8-path SGBM at full resolution where its left and right maps agree (osn.baselines.sgbm_pseudo_gt). That pseudo
   ground truth is SGBM's own, so it flatters SGBM and leaves out what SGBM cannot match. osn's row is the mean over
-  the last pass; a second table gives every frame.
+  the last pass; a second table gives each pass's means and spread over its frames (does a long run improve
+  steadily, or drift?), and the JSON every frame.
 - Middlebury scenes with ground truth (<data>/middlebury) and SceneFlow pairs (<data>/sceneflow): each pair repeated
   as a --frames video (§5.4's protocol, osn.experiments.scene_config: the scene's aspect ratio at --height and its
   disparity range); osn's row is the mean over the last 10 % of the repeats, at the ground truth's size.
 SGBM (osn.baselines.sgbm at the network's input size) is scored on the same frames the same way.
 With --maps DIR, one figure per scene (DIR/<scene>.png): the last frame osn saw, its map and SGBM's (and the
 ground truth or the pseudo ground truth); drawn from the datasets, so not for publishing.
-The table goes to stdout (Markdown) and, with --json, to a file: {"title", "machine", "config", "tables":
-{"real_scenes": {"columns", "rows"}, "kitti_frames": {...}}}.
+The tables go to stdout (Markdown) and, with --json, to a file: {"title", "machine", "config", "tables":
+{"real_scenes": {"columns", "rows"}, "kitti_passes": {...}}, "kitti_frames": {"columns", "rows"}} (the shape that
+`osn report --speed` reads; the frames stay out of its tables).
 """
 from __future__ import annotations
 
@@ -141,6 +143,19 @@ def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted,
     return rows, frame_rows
 
 
+def per_pass(frame_rows: list[dict]) -> list[dict]:
+    """Each scene's passes: the mean of every metric over the pass's frames, and the spread (sd) of osn's D1."""
+    rows = []
+    for scene, number in dict.fromkeys((r["scene"], r["pass"]) for r in frame_rows):
+        group = [r for r in frame_rows if (r["scene"], r["pass"]) == (scene, number)]
+        values = {k: np.array([np.nan if r[k] is None else r[k] for r in group], float) for k in group[0]
+                  if k not in ("scene", "pass", "frame")}
+        rows.append({"scene": scene, "pass": number, "frames": len(group),
+                     **{k: float(np.nanmean(v)) for k, v in values.items()},
+                     "osn D1 % sd": float(np.nanstd(values["osn D1 %"]))})
+    return rows
+
+
 def repeated(kind: str, pairs, cfg: Config, frames: int, wanted, maps: Path | None = None) -> list[dict]:
     """§5.4: each pair repeated as a video, osn's last 10 % against SGBM on the pair."""
     rows = []
@@ -153,6 +168,10 @@ def repeated(kind: str, pairs, cfg: Config, frames: int, wanted, maps: Path | No
         draw(maps, pair.name, pair, osn_run.disps[frames - 1], sgbm_run.disps[0], "ground truth")
         rows.append(row(pair.name, kind, c, frames, "dense", osn_run, sgbm_run))
     return rows
+
+
+def table(rows: list[dict]) -> dict:
+    return {"columns": list(rows[0]) if rows else [], "rows": rows}
 
 
 def machine(cfg: Config) -> dict:
@@ -200,11 +219,13 @@ def main(argv: list[str] | None = None) -> dict:
               "protocol": {"frames": args.frames, "passes": args.passes, "kitti_frames": args.kitti_frames,
                            "height": cfg.height, "scenes": args.scenes, "kitti_pseudo_max_disp": KITTI_MAX_DISP,
                            "seconds": time.perf_counter() - start},
-              "tables": {"real_scenes": {"columns": COLUMNS, "rows": rows},
-                         "kitti_frames": {"columns": list(frame_rows[0]) if frame_rows else [], "rows": frame_rows}}}
+              "tables": {"real_scenes": {"columns": COLUMNS, "rows": rows}, "kitti_passes": table(per_pass(frame_rows))},
+              "kitti_frames": table(frame_rows)}
     print(f"{title}\n{result['machine']['date']}, torch {torch.__version__}, {cfg.device}, "
           f"{torch.get_num_threads()} threads, {result['protocol']['seconds']:.0f} s\n")
     print(markdown(rows, COLUMNS), end="")
+    if frame_rows:
+        print(f"\nKITTI, each pass:\n\n{markdown(per_pass(frame_rows))}", end="")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(plain(result), indent=2) + "\n")

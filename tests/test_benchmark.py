@@ -107,8 +107,13 @@ def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
         assert list(r) == table["columns"] and r["size"].startswith("32x"), r
         assert all(0 <= r[f"{m} {k}"] < math.inf for m in ("osn", "sgbm") for k in ("photo", "EPE", "bad-1 %")), r
     assert sorted(p.stem for p in (tmp_path / "maps").glob("*.png")) == sorted(r["scene"] for r in table["rows"])
-    frames = result["tables"]["kitti_frames"]["rows"]
+    frames = result["kitti_frames"]["rows"]
     assert [(f["pass"], f["frame"][-2:]) for f in frames] == [(1, "00"), (1, "01"), (2, "01"), (2, "00")][:len(frames)]
+    passes = result["tables"]["kitti_passes"]["rows"]      # each pass's means over its frames
+    assert [(p["pass"], p["frames"]) for p in passes] == [(1, 2), (2, 2)][:len(frames) // 2]
+    for p in passes:
+        d1 = [f["osn D1 %"] for f in frames if f["pass"] == p["pass"]]
+        assert p["osn D1 %"] == pytest.approx(sum(d1) / 2) and p["osn D1 % sd"] == pytest.approx(abs(d1[0] - d1[1]) / 2)
 
 
 def test_long_run_prints_memory_and_speed_at_the_start_and_the_end(tmp_path):
