@@ -27,6 +27,8 @@ import dataclasses
 import datetime
 import json
 import platform
+import shlex
+import sys
 import time
 import types
 import typing
@@ -213,8 +215,10 @@ def main(argv: list[str] | None = None) -> dict:
         if (args.data / folder).is_dir():
             rows += repeated(kind, reader(args.data / folder), cfg, args.frames, wanted, args.maps)
     title = (f"osn ({args.preset} preset{', ' if changes else ''}{', '.join(args.set)}) on the real scenes of "
-             f"{args.data}: {args.frames} repeats per pair, KITTI {args.passes} pass(es)")
-    result = {"title": title, "machine": machine(cfg),
+             f"{args.data}{f' matching {args.scenes}' if args.scenes else ''}: {args.frames} repeats per pair, "
+             f"KITTI {args.passes} pass(es)")
+    command = shlex.join(["python", "benchmarks/real_scenes.py", *(sys.argv[1:] if argv is None else argv)])
+    result = {"title": title, "command": command, "machine": machine(cfg),
               "config": {"preset": args.preset, "set": changes, "fields": dataclasses.asdict(cfg)},
               "protocol": {"frames": args.frames, "passes": args.passes, "kitti_frames": args.kitti_frames,
                            "height": cfg.height, "scenes": args.scenes, "kitti_pseudo_max_disp": KITTI_MAX_DISP,

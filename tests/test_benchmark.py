@@ -100,6 +100,7 @@ def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
     result = json.loads(out.read_text())
     table = result["tables"]["real_scenes"]
     assert set(result) >= {"title", "machine", "config"} and result["config"]["fields"]["height"] == 32
+    assert result["command"].startswith("python benchmarks/real_scenes.py --data ")
     assert [r["scene"] for r in table["rows"]] == [r["scene"] for r in tables(proc.stdout)[0]]
     kinds = {"kitti_raw": "kitti raw", "middlebury": "middlebury", "sceneflow": "sceneflow"}
     assert {r["kind"] for r in table["rows"]} == {k for d, k in kinds.items() if (shared_data / d).is_dir()}
