@@ -373,14 +373,26 @@ def run_type(kind: int, method: str, checkpoints: dict, cfg: Config, frames, *, 
 EFFECTS = [("LSTM", 3, 1), ("LSTM", 4, 2), ("backprop", 2, 1), ("backprop", 4, 3)]
 
 
-def ablation_effects(types: dict[int, dict[str, float]], key: str) -> list[dict]:
-    """Each of EFFECTS on the mean `key` (an error: lower is better) of each type: both errors, the change and the
-    relative gain (e_without - e_with) / e_without, which is positive where the switch helps."""
-    rows = []
+def seed_means(seeds: list[dict]) -> dict:
+    """The mean over seeds of nested {name: ... {key: value}} dicts of the same shape, one per seed."""
+    first = seeds[0]
+    if isinstance(first, dict):
+        return {k: seed_means([s[k] for s in seeds]) for k in first}
+    return float(np.mean(seeds))
+
+
+def ablation_effects(seeds: list[dict[int, dict[str, float]]], key: str) -> list[dict]:
+    """Each of EFFECTS on the mean `key` (an error: lower is better) of each type, over one or more seeds (a list
+    of {type: means}, one per seed): both errors and their change (means over the seeds), and the relative gain
+    (e_without - e_with) / e_without of each seed, positive where the switch helps: its mean, its sd over the seeds
+    (nan for one seed) and the number of seeds where it helps."""
+    mean, rows = seed_means(seeds), []
     for effect, on, off in EFFECTS:
-        e_on, e_off = types[on][key], types[off][key]
-        rows.append({"effect": effect, "types": f"{on} against {off}", "with": e_on, "without": e_off,
-                     "change": e_on - e_off, "gain": (e_off - e_on) / e_off if e_off else math.nan})
+        gains = np.array([(s[off][key] - s[on][key]) / s[off][key] if s[off][key] else math.nan for s in seeds])
+        rows.append({"effect": effect, "types": f"{on} against {off}", "with": mean[on][key],
+                     "without": mean[off][key], "change": mean[on][key] - mean[off][key], "gain": float(gains.mean()),
+                     "gain sd": float(gains.std(ddof=1)) if len(seeds) > 1 else math.nan,
+                     "helps in": f"{int((gains > 0).sum())} of {len(seeds)} seeds"})
     return rows
 
 

@@ -132,14 +132,25 @@ def test_ablation_types_start_from_their_primed_net_and_only_2_and_4_learn(tmp_p
 
 def test_ablation_effects_compare_the_types_they_name():
     types = {1: {"epe": 4.0}, 2: {"epe": 2.0}, 3: {"epe": 3.0}, 4: {"epe": 1.0}}
-    effects = {(e["effect"], e["types"]): e for e in ex.ablation_effects(types, "epe")}
+    effects = {(e["effect"], e["types"]): e for e in ex.ablation_effects([types], "epe")}
     assert set(effects) == {("LSTM", "3 against 1"), ("LSTM", "4 against 2"), ("backprop", "2 against 1"),
                             ("backprop", "4 against 3")}
     lstm = effects["LSTM", "3 against 1"]
     assert (lstm["with"], lstm["without"], lstm["change"], lstm["gain"]) == (3.0, 4.0, -1.0, 0.25)
+    assert lstm["helps in"] == "1 of 1 seeds" and math.isnan(lstm["gain sd"])
     assert effects["backprop", "4 against 3"]["gain"] == pytest.approx(2 / 3)
-    worse = ex.ablation_effects({**types, 4: {"epe": 5.0}}, "epe")
+    worse = ex.ablation_effects([{**types, 4: {"epe": 5.0}}], "epe")
     assert [e["gain"] < 0 for e in worse] == [False, True, False, True]     # a type 4 that hurts shows as a loss
+
+
+def test_ablation_effects_over_seeds_give_the_mean_gain_its_spread_and_where_it_helps():
+    one = {1: {"epe": 4.0}, 2: {"epe": 2.0}, 3: {"epe": 3.0}, 4: {"epe": 1.0}}
+    other = {1: {"epe": 2.0}, 2: {"epe": 2.0}, 3: {"epe": 3.0}, 4: {"epe": 1.0}}   # here the LSTM hurts type 1
+    lstm = ex.ablation_effects([one, other], "epe")[0]
+    assert lstm["types"] == "3 against 1" and (lstm["with"], lstm["without"]) == (3.0, 3.0)
+    assert lstm["gain"] == pytest.approx((0.25 - 0.5) / 2)                   # the mean of the seeds' gains
+    assert lstm["gain sd"] == pytest.approx(0.75 / 2 ** 0.5) and lstm["helps in"] == "1 of 2 seeds"
+    assert ex.seed_means([one, other]) == {1: {"epe": 3.0}, 2: {"epe": 2.0}, 3: {"epe": 3.0}, 4: {"epe": 1.0}}
 
 
 def test_methods_parameter_and_each_methods_config():

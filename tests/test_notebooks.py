@@ -155,30 +155,54 @@ def test_synthia_from_the_primed_checkpoints(primed, tmp_path):
     check_figures(tmp_path / "synthia", metrics)
 
 
-def test_ablation(primed, tmp_path):
-    """The LSTM nets from the prime notebook, the no-LSTM nets primed in the notebook; the four types and the four
-    comparisons of each method, and SGBM's row."""
-    out = tmp_path / "ablation"
-    checkpoints = ",".join(str(primed[1] / f"prime_{m}.pt") for m in LEARNERS)
-    metrics = execute("ablation", out, **TINY, checkpoint=checkpoints)
-    assert metrics["prime_frames"] == {"paper no-LSTM": 4, "osn no-LSTM": 4}
-    assert all(Path(metrics["checkpoints"][f"{m} no-LSTM"]).is_file() for m in LEARNERS)
+def check_ablation(metrics: dict, seeds: list[int]):
+    """The four types and the four comparisons of each method, their means over the seeds, and SGBM's row."""
+    assert metrics["seeds"] == seeds and sorted(metrics["by_seed"]) == [str(k) for k in seeds]
     assert metrics["error"] == "epe"
     for m in LEARNERS:
         assert sorted(metrics["types"][m]) == ["1", "2", "3", "4"]
-        for values in metrics["types"][m].values():
+        for kind, values in metrics["types"][m].items():
             check_kitti(values)
             assert within(values["epe"], 0, 64)
+            assert values["epe"] == pytest.approx(sum(metrics["by_seed"][str(k)]["types"][m][kind]["epe"]
+                                                      for k in seeds) / len(seeds))
         effects = metrics["effects"][m]
         assert [(e["effect"], e["types"]) for e in effects] == [
             ("LSTM", "3 against 1"), ("LSTM", "4 against 2"), ("backprop", "2 against 1"), ("backprop", "4 against 3")]
-        for e in effects:   # each comparison is of the two types it names
+        for e in effects:   # each comparison is of the two types it names, and counts the seeds where it helps
             on, off = (int(t) for t in e["types"].split(" against "))
             assert e["with"] == metrics["types"][m][str(on)]["epe"] and e["without"] == metrics["types"][m][str(off)]["epe"]
-    check_kitti(metrics["sgbm"])   # SGBM once on the same test video: the reference row
+            gains = [(s["types"][m][str(off)]["epe"] - s["types"][m][str(on)]["epe"]) / s["types"][m][str(off)]["epe"]
+                     for s in metrics["by_seed"].values()]
+            assert e["gain"] == pytest.approx(sum(gains) / len(gains))
+            assert e["helps in"] == f"{sum(g > 0 for g in gains)} of {len(seeds)} seeds"
+    check_kitti(metrics["sgbm"])   # SGBM once on each seed's test video: the reference row
     check_rows(metrics["tables"]["ablation"], METHODS)
     check_rows(metrics["tables"]["ablation_effects"], LEARNERS)
+
+
+def test_ablation(primed, tmp_path):
+    """The LSTM nets from the prime notebook, the no-LSTM nets primed in the notebook: one seed."""
+    out = tmp_path / "ablation"
+    checkpoints = ",".join(str(primed[1] / f"prime_{m}.pt") for m in LEARNERS)
+    metrics = execute("ablation", out, **TINY, checkpoint=checkpoints, seeds=1)
+    assert metrics["by_seed"]["0"]["prime_frames"] == {"paper no-LSTM": 4, "osn no-LSTM": 4}
+    assert all(Path(metrics["by_seed"]["0"]["checkpoints"][f"{m} no-LSTM"]).is_file() for m in LEARNERS)
+    check_ablation(metrics, [0])
     check_figures(out, metrics)
+
+
+def test_ablation_over_seeds(tmp_path):
+    """Every net primed here, once per seed; the tables give the seeds' means."""
+    out = tmp_path / "ablation"
+    metrics = execute("ablation", out, **TINY, seed=3, seeds=2)
+    assert all(s["prime_frames"] == {f"{m} {n}": 4 for m in LEARNERS for n in ("LSTM", "no-LSTM")}
+               for s in metrics["by_seed"].values())
+    check_ablation(metrics, [3, 4])
+    assert (out / "ablation_effects_by_seed.csv").is_file()
+    with pytest.raises(papermill.PapermillExecutionError) as info:   # one seed's primed nets, two seeds asked
+        execute("ablation", tmp_path / "given", **TINY, checkpoint="x.pt", seeds=2)
+    assert info.value.ename == "UsageError" and "give -p seeds 1" in info.value.evalue
 
 
 def test_middlebury_motorcycle_at_ground_truth_resolution(tmp_path):
