@@ -44,6 +44,7 @@ RECORD = "report.json"   # in the output folder: the run's command, commit, date
 SPEED = "speed"          # in the output folder: the speed files --run-speed wrote, part of the folder's report
 SHORTCUTS = {"frames": int, "height": int, "width": int, "seed": int, "device": str}   # --NAME V: -p NAME V
 FOLD = 20                # a table with more rows than this is folded (<details>)
+REPORT = "docs/results.md"  # the report that --to writes by default
 
 
 def one_line(text) -> str:
@@ -71,7 +72,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     run.add_argument("--quiet", action="store_true", help="no progress bars")
     build = p.add_argument_group("build the report")
     build.add_argument("--from", dest="source", metavar="DIR", help="build from this earlier --out; run nothing")
-    build.add_argument("--to", default="docs/results.md", metavar="FILE",
+    build.add_argument("--to", default=REPORT, metavar="FILE",
                        help="the report (docs/results.md); its figures go to figures/<notebook>/ beside it")
     build.add_argument("--speed", action="append", default=[], metavar="FILE",
                        help="a speed benchmark's --json file, for the speed section (repeatable)")
@@ -372,7 +373,7 @@ def build(folder: Path, *, to: Path, speed=(), names=None) -> tuple[str, list[st
     results = [result(folder, name, record.get("notebooks", {}).get(name, {})) for name in order]
     speeds = [read_speed(p) for p in [*sorted((folder / SPEED).glob("*.json")), *speed]]
     to.parent.mkdir(parents=True, exist_ok=True)
-    parts = [header(folder, record, results)]
+    parts = [header(folder, record, results, to)]
     parts += [notebook_section(r, folder, to.parent) for r in results]
     if speeds:
         parts.append("## Speed\n\n" + "\n".join(speed_section(s) for s in speeds))
@@ -390,7 +391,7 @@ def code(text) -> str:
     return "`" + str(text).replace("`", "'") + "`"
 
 
-def header(folder: Path, record: dict, results: list[Result]) -> str:
+def header(folder: Path, record: dict, results: list[Result], to: Path) -> str:
     command = record.get("command")
     by = {record.get("notebooks", {}).get(r.name, {}).get("command") for r in results}
     ran = (f"It ran the notebooks with {code(command)}" if command and by == {command} else
@@ -398,7 +399,8 @@ def header(folder: Path, record: dict, results: list[Result]) -> str:
     presets = record.get("preset") or ", ".join(sorted({str(r.parameters.get("preset", "the notebook's default"))
                                                         for r in results}))
     devices = ", ".join(dict.fromkeys(str(r.metrics["device"]) for r in results if "device" in r.metrics)) or None
-    rebuild = f"osn report --from {folder} --notebooks {','.join(r.name for r in results)}"
+    rebuild = (f"osn report --from {folder} --notebooks {','.join(r.name for r in results)}"
+               + ("" if Path(to) == Path(REPORT) else f" --to {to}"))
     ran_by = {r.name: record.get("notebooks", {}).get(r.name, {}) for r in results}
     runs = [{"notebook": r.name, "status": "**failed**" if r.failed else "ok", "wall time (s)": r.seconds,
              "device": r.metrics.get("device"), "commit": commit_of(ran_by[r.name]),

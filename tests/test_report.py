@@ -144,12 +144,16 @@ def test_the_header_names_the_commit_the_command_and_the_parameters(run):
 
 def test_from_rebuilds_the_same_bytes(run, tmp_path):
     _, out, to = run
-    again = [tmp_path / "a" / "results.md", tmp_path / "b" / "results.md"]
-    for path in again:
-        assert build("--from", str(out), "--to", str(path)) == 1                # the failed notebook is still there
-    assert again[0].read_bytes() == again[1].read_bytes() == to.read_bytes()
+    again = tmp_path / "a" / "results.md"
+    texts = []
+    for _ in range(2):
+        assert build("--from", str(out), "--to", str(again)) == 1                # the failed notebook is still there
+        texts.append(again.read_text())
+    assert texts[0] == texts[1]
+    assert texts[0].replace(f" --to {again}", "") == to.read_text().replace(f" --to {to}", "")   # but the target
+    assert f"`osn report --from {out} --notebooks " in texts[0] and f" --to {again}`" in texts[0]    # named to rebuild
     for name in RAN:
-        assert sorted(p.name for p in (again[0].parent / "figures" / name).iterdir()) == sorted(
+        assert sorted(p.name for p in (again.parent / "figures" / name).iterdir()) == sorted(
             p.name for p in (to.parent / "figures" / name).iterdir())
 
 
