@@ -195,8 +195,8 @@ def test_ablation(primed, tmp_path):
 def test_ablation_over_seeds(tmp_path):
     """Every net primed here, once per seed; the tables give the seeds' means."""
     out = tmp_path / "ablation"
-    metrics = execute("ablation", out, **TINY, seed=3, seeds=2)
-    assert all(s["prime_frames"] == {f"{m} {n}": 4 for m in LEARNERS for n in ("LSTM", "no-LSTM")}
+    metrics = execute("ablation", out, **{**TINY, "frames": 2}, seed=3, seeds=2)
+    assert all(s["prime_frames"] == {f"{m} {n}": 2 for m in LEARNERS for n in ("LSTM", "no-LSTM")}
                for s in metrics["by_seed"].values())
     check_ablation(metrics, [3, 4])
     assert (out / "ablation_effects_by_seed.csv").is_file()
