@@ -10,9 +10,9 @@ reference path, Config.fast off: the feature volume built and convolved, contigu
 first frames, while the aids are on: the prior costs a full-resolution warping-error volume), "mad" (one block per
 frame), "every:4", "none" (prediction and loss), and "full+amp" (bfloat16 autocast). Seconds are the mean over the
 timed frames (mad's and every:K's steps differ from frame to frame), FLOPs the mean over as many frames as a mode's
-cycle has. Each row runs in a fresh process (but with --smallest, a test run), so that its peak memory is its own: torch's peak allocation on CUDA, on
-CPU the process's peak RSS above its RSS when the row starts (the peak reset there; the model, optimizer and frames
-count). The frames are random dots at the network size, D = width / 4 (64 at 128x256, 128 at 256x512). FLOPs are
+cycle has. Each row runs in a fresh process (with --smallest, a test run, all in this one), so that its peak memory
+is its own: torch's peak allocation on CUDA, on CPU the process's peak RSS above its RSS when the row starts (the
+peak reset there; the model, optimizer and frames count). The frames are random dots at the network size, D = width / 4 (64 at 128x256, 128 at 256x512). FLOPs are
 FlopCounterMode's (convolutions and matmuls; elementwise ops are not counted).
 
 The second table splits the full step into its parts, each run alone on the tensors that a real step gives it:

@@ -42,7 +42,7 @@ from osn.config import PRESETS, Config
 from osn.data import FrameSequence, middlebury, repeat, sceneflow
 from osn.experiments import kitti_sequences, run_osn, run_sgbm, scene_config
 from osn.plot import image_row
-from osn.record import markdown, plain
+from osn.record import markdown, plain, table_record
 from osn.online import Session
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -172,10 +172,6 @@ def repeated(kind: str, pairs, cfg: Config, frames: int, wanted, maps: Path | No
     return rows
 
 
-def table(rows: list[dict]) -> dict:
-    return {"columns": list(rows[0]) if rows else [], "rows": rows}
-
-
 def machine(cfg: Config) -> dict:
     gpu = torch.cuda.get_device_name(0) if cfg.device.startswith("cuda") and torch.cuda.is_available() else None
     return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
@@ -217,19 +213,21 @@ def main(argv: list[str] | None = None) -> dict:
     title = (f"osn ({args.preset} preset{', ' if changes else ''}{', '.join(args.set)}) on the real scenes of "
              f"{args.data}{f' matching {args.scenes}' if args.scenes else ''}: {args.frames} repeats per pair, "
              f"KITTI {args.passes} pass(es)")
+    passes = per_pass(frame_rows)
     command = shlex.join(["python", "benchmarks/real_scenes.py", *(sys.argv[1:] if argv is None else argv)])
     result = {"title": title, "command": command, "machine": machine(cfg),
               "config": {"preset": args.preset, "set": changes, "fields": dataclasses.asdict(cfg)},
               "protocol": {"frames": args.frames, "passes": args.passes, "kitti_frames": args.kitti_frames,
                            "height": cfg.height, "scenes": args.scenes, "kitti_pseudo_max_disp": KITTI_MAX_DISP,
                            "seconds": time.perf_counter() - start},
-              "tables": {"real_scenes": {"columns": COLUMNS, "rows": rows}, "kitti_passes": table(per_pass(frame_rows))},
-              "kitti_frames": table(frame_rows)}
+              "tables": {"real_scenes": {"columns": COLUMNS, "rows": rows},
+                         "kitti_passes": table_record(passes, passes[0] if passes else [])},
+              "kitti_frames": table_record(frame_rows, frame_rows[0] if frame_rows else [])}
     print(f"{title}\n{result['machine']['date']}, torch {torch.__version__}, {cfg.device}, "
           f"{torch.get_num_threads()} threads, {result['protocol']['seconds']:.0f} s\n")
     print(markdown(rows, COLUMNS), end="")
-    if frame_rows:
-        print(f"\nKITTI, each pass:\n\n{markdown(per_pass(frame_rows))}", end="")
+    if passes:
+        print(f"\nKITTI, each pass:\n\n{markdown(passes)}", end="")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(plain(result), indent=2) + "\n")

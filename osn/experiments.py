@@ -381,6 +381,11 @@ def seed_means(seeds: list[dict]) -> dict:
     return float(np.mean(seeds))
 
 
+def seed_sd(values) -> float:
+    """The spread (sd, n - 1) of a value over seeds; nan for one seed."""
+    return float(np.std(values, ddof=1)) if len(values) > 1 else math.nan
+
+
 def ablation_effects(seeds: list[dict[int, dict[str, float]]], key: str) -> list[dict]:
     """Each of EFFECTS on the mean `key` (an error: lower is better) of each type, over one or more seeds (a list
     of {type: means}, one per seed): both errors and their change (means over the seeds), and the relative gain
@@ -391,7 +396,7 @@ def ablation_effects(seeds: list[dict[int, dict[str, float]]], key: str) -> list
         gains = np.array([(s[off][key] - s[on][key]) / s[off][key] if s[off][key] else math.nan for s in seeds])
         rows.append({"effect": effect, "types": f"{on} against {off}", "with": mean[on][key],
                      "without": mean[off][key], "change": mean[on][key] - mean[off][key], "gain": float(gains.mean()),
-                     "gain sd": float(gains.std(ddof=1)) if len(seeds) > 1 else math.nan,
+                     "gain sd": seed_sd(gains),
                      "helps in": f"{int((gains > 0).sum())} of {len(seeds)} seeds"})
     return rows
 

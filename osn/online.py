@@ -209,9 +209,7 @@ def remember_good(session: Session) -> None:
 
 def _update(session: Session, loss: torch.Tensor, value: float) -> str:
     cfg, model, opt = session.cfg, session.model, session.optimizer
-    problem = None
-    if not math.isfinite(value):
-        problem = "non-finite loss"
+    problem = None if math.isfinite(value) else "non-finite loss"
     if problem is None:
         remember_good(session)
         opt.zero_grad(set_to_none=True)
