@@ -75,7 +75,8 @@ def load_checkpoint(path: str | Path, **overrides) -> Session:
     session.frames_seen = ckpt["frames_seen"]
     session.updates, session.mad = ckpt["updates"], ckpt["mad"]
     session.failures = ckpt.get("failures", 0)          # checkpoints before the guard's state was saved: a fresh guard
-    if ckpt.get("good") is not None:
-        live = guarded_tensors(session)[:len(ckpt["good"])]
-        session.good = (live, [saved.to(t.device) for saved, t in zip(ckpt["good"], live)])
+    good = ckpt.get("good") or []           # the guard's copies; where they are not of these tensors (a checkpoint
+    live = guarded_tensors(session)[:len(good)]         # of torch.optim's RMSprop, older versions): a fresh guard
+    if good and [t.shape for t in good] == [t.shape for t in live]:
+        session.good = (live, [saved.to(t.device) for saved, t in zip(good, live)])
     return session

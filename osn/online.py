@@ -30,7 +30,7 @@ class Session:
     `choose_block`)."""
     cfg: Config
     model: OpenStereoNet
-    optimizer: torch.optim.Optimizer
+    optimizer: RMSProp
     frames_seen: int = 0
     updates: int = 0                # frames whose update was attempted: the matching prior fades over these
     failures: int = 0
@@ -43,30 +43,69 @@ class Session:
         cfg.runnable()
         torch.manual_seed(cfg.seed)
         model = OpenStereoNet(cfg).to(cfg.device)
-        return cls(cfg, model, rmsprop(model.parameters(), cfg))
+        return cls(cfg, model, RMSProp(model.parameters(), lr=cfg.lr, alpha=cfg.rms_decay,
+                                       momentum=cfg.rms_momentum))
 
     def reset(self) -> None:
         self.model.reset()
 
 
-def rmsprop(params, cfg: Config) -> torch.optim.RMSprop:
-    """RMSProp (§5) with its mean square started at the first gradient's square (see `start_mean_square`)."""
-    return torch.optim.RMSprop(list(params), lr=cfg.lr, alpha=cfg.rms_decay, eps=1e-8,
-                               momentum=cfg.rms_momentum, foreach=True)
+class RMSProp:
+    """RMSProp (§5): per weight, the mean square m <- alpha m + (1 - alpha) g^2, then the step
+    w <- w - lr g / (sqrt(m) + eps), through a momentum buffer b <- momentum b + g / (sqrt(m) + eps) where momentum
+    > 0. Each step updates the weights that have a gradient (MAD's block, or all).
 
+    The mean square starts at the first gradient's square. PyTorch's starts it at 0, which makes the first steps
+    lr * sign(grad) / sqrt(1 - alpha), 3-10x lr on every weight at once, and drove random-weight runs on real images
+    to one disparity everywhere within a few frames; TensorFlow's (the paper's) starts it at 1, which makes the first
+    hundred or so steps almost nothing. Starting at grad^2 gives steps of about lr from the first frame (what Adam's
+    bias correction does). Otherwise it is torch.optim.RMSprop's arithmetic, op for op (its foreach path), written
+    here because that class's first use imports torch._dynamo, seconds of every process's start."""
 
-def start_mean_square(opt: torch.optim.RMSprop) -> None:
-    """Before the first step, set each weight's mean square to its gradient's square. PyTorch starts it at 0, which
-    makes the first steps lr * sign(grad) / sqrt(1 - alpha), 3-10x lr on every weight at once, and drove
-    random-weight runs on real images to one disparity everywhere within a few frames; TensorFlow (the paper's)
-    starts it at 1, which makes the first hundred or so steps almost nothing. Starting at grad^2 gives steps of
-    about lr from the first frame (what Adam's bias correction does)."""
-    for group in opt.param_groups:
-        for p in group["params"]:
-            if p.grad is not None and not opt.state[p]:
-                opt.state[p] = {"step": torch.tensor(0.0), "square_avg": p.grad.detach() ** 2}
-                if group["momentum"] > 0:
-                    opt.state[p]["momentum_buffer"] = torch.zeros_like(p)
+    def __init__(self, params, *, lr: float, alpha: float, momentum: float = 0.0, eps: float = 1e-8):
+        self.params, self.lr, self.alpha, self.momentum, self.eps = list(params), lr, alpha, momentum, eps
+        self.state: dict[torch.Tensor, dict[str, torch.Tensor]] = {}     # weight -> its mean square (and buffer)
+
+    def zero_grad(self) -> None:
+        for p in self.params:
+            p.grad = None
+
+    @torch.no_grad()
+    def step(self) -> None:
+        params = [p for p in self.params if p.grad is not None]
+        grads = [p.grad for p in params]
+        for p, g in zip(params, grads):
+            if p not in self.state:
+                self.state[p] = {"square_avg": g ** 2}
+                if self.momentum > 0:
+                    self.state[p]["momentum_buffer"] = torch.zeros_like(p)
+        squares = [self.state[p]["square_avg"] for p in params]
+        torch._foreach_mul_(squares, self.alpha)
+        torch._foreach_addcmul_(squares, grads, grads, value=1 - self.alpha)
+        avg = torch._foreach_sqrt(squares)
+        torch._foreach_add_(avg, self.eps)
+        if self.momentum > 0:
+            buffers = [self.state[p]["momentum_buffer"] for p in params]
+            torch._foreach_mul_(buffers, self.momentum)
+            torch._foreach_addcdiv_(buffers, grads, avg)
+            torch._foreach_add_(params, buffers, alpha=-self.lr)
+        else:
+            torch._foreach_addcdiv_(params, grads, avg, value=-self.lr)
+
+    def state_tensors(self) -> list[torch.Tensor]:
+        """The state's tensors, weight by weight in the weights' order."""
+        return [t for p in self.params for t in self.state.get(p, {}).values()]
+
+    def state_dict(self) -> dict:
+        """{"state": {weight index: its tensors}}: the shape torch.optim's state_dict has, which load_state_dict
+        also takes (its step counts and hyperparameters ignored: the config sets those)."""
+        return {"state": {i: dict(self.state[p]) for i, p in enumerate(self.params) if p in self.state}}
+
+    def load_state_dict(self, saved: dict) -> None:
+        self.state = {}
+        for i, tensors in saved["state"].items():
+            p = self.params[int(i)]
+            self.state[p] = {k: tensors[k].to(p.device) for k in ("square_avg", "momentum_buffer") if k in tensors}
 
 
 def lstm_cells(model: OpenStereoNet) -> list:
@@ -188,11 +227,10 @@ def fade(cfg: Config, updates: int) -> float:
 
 
 def guarded_tensors(session: Session) -> list[torch.Tensor]:
-    """The tensors that the guard copies aside: the weights, then RMSProp's state tensors, in the optimizer's order
+    """The tensors that the guard copies aside: the weights, then RMSProp's state tensors, in the weights' order
     (the first update has no state yet: the weights alone)."""
     opt = session.optimizer
-    params = [p for group in opt.param_groups for p in group["params"]]
-    return [p.detach() for p in params] + [t for p in params for t in opt.state[p].values() if torch.is_tensor(t)]
+    return [p.detach() for p in opt.params] + opt.state_tensors()
 
 
 def remember_good(session: Session) -> None:
@@ -212,7 +250,7 @@ def _update(session: Session, loss: torch.Tensor, value: float) -> str:
     problem = None if math.isfinite(value) else "non-finite loss"
     if problem is None:
         remember_good(session)
-        opt.zero_grad(set_to_none=True)
+        opt.zero_grad()
         loss.backward()
         norm = torch.nn.utils.get_total_norm([p.grad for p in model.parameters() if p.grad is not None])
         if not torch.isfinite(norm):
@@ -220,7 +258,6 @@ def _update(session: Session, loss: torch.Tensor, value: float) -> str:
         elif norm == 0:
             problem = "zero gradient"     # a dead net (e.g. every disparity out of range): restoring may revive it
         else:
-            start_mean_square(opt)
             opt.step()
     if problem is None:
         session.failures = 0
