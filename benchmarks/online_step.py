@@ -272,7 +272,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--warmup", type=int, default=2, help="untimed frames before them")
     p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
     p.add_argument("--smallest", action="store_true", help="a test run: one tiny size (32x128, 2 frames, 1 warm-up), "
-                   "every row in this process")
+                   "every row in this process, the machine's rates on smaller operands")
     p.add_argument("--json", metavar="FILE", help="also write both tables and the machine's figures here (the shape "
                                                    "osn report --speed reads: osn.report.write_speed)")
     args = p.parse_args(argv)
@@ -280,15 +280,16 @@ def main(argv: list[str] | None = None) -> None:
         p.error(f"--device {args.device}: torch sees no CUDA GPU")
     if args.threads:
         torch.set_num_threads(args.threads)
+    matmul_n, copy_mib = 2048, 256
     if args.smallest:
-        args.sizes, args.frames, args.warmup = "32x128", 2, 1
+        args.sizes, args.frames, args.warmup, matmul_n, copy_mib = "32x128", 2, 1, 512, 32
     modes = args.modes.split(",")
     if unknown := set(modes) - set(MODES):
         p.error(f"--modes: unknown {', '.join(sorted(unknown))}; valid: {', '.join(MODES)}")
     sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
 
     rows, part_rows = [], []
-    peak = matmul_rate(args.device)
+    peak = matmul_rate(args.device, n=matmul_n)
     spawn = multiprocessing.get_context("spawn")
     for h, w in sizes:
         cfg = Config(height=h, width=w, max_disp=w // 4, device=args.device)
@@ -300,7 +301,8 @@ def main(argv: list[str] | None = None) -> None:
                     r = pool.submit(measure_row, cfg, mode, args.frames, args.warmup, args.threads).result()
             rows.append((f"{h}x{w}", network_max_disp(cfg, w), mode, r))
         part_rows += [(f"{h}x{w}", *part) for part in breakdown(cfg, warmup=args.warmup)]
-    peak, memory_rate = max(peak, matmul_rate(args.device)), bandwidth(args.device)  # the rate before or after
+    peak = max(peak, matmul_rate(args.device, n=matmul_n))                 # the rate before or after the rows
+    memory_rate = bandwidth(args.device, mib_size=copy_mib)
 
     mode_table = [dict(zip(COLUMNS, (size, d, mode, r["seconds"], 1 / r["seconds"], r["memory"], r["params"],
                                      r["flops"] / 1e9, r["flops"] / r["seconds"] / 1e9,
@@ -312,9 +314,9 @@ def main(argv: list[str] | None = None) -> None:
     date = datetime.datetime.now().astimezone().isoformat(timespec="seconds")
     print(f"torch {torch.__version__}, {args.device}: {device_name(args.device)}, {torch.get_num_threads()} threads, "
           f"{date}")
-    print(f"float32 matmul (2048x2048 @ 2048x2048, the better of before and after the rows): "
+    print(f"float32 matmul ({matmul_n}x{matmul_n} @ {matmul_n}x{matmul_n}, the better of before and after the rows): "
           f"{peak / 1e9:.1f} GFLOP/s; "
-          f"memory bandwidth (256 MiB copy): {memory_rate / 1e9:.1f} GB/s\n")
+          f"memory bandwidth ({copy_mib} MiB copy): {memory_rate / 1e9:.1f} GB/s\n")
     print(table(COLUMNS, mode_table))
     print("\nWhere the full step's time goes (each part alone; forward + backward):\n")
     print(table(PART_COLUMNS, part_table))

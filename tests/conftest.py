@@ -22,3 +22,13 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip("../shared/data is absent")
     return SHARED_DATA
+
+
+# The modules whose tests run whole programs (online learning, notebooks, benchmarks, the CLI), before the unit
+# tests: pytest-xdist hands out tests in this order, so the quick ones fill the processes' last minutes instead of
+# one process finishing a long test alone.
+FIRST = ("test_online", "test_notebooks", "test_benchmark", "test_report", "test_cli")
+
+
+def pytest_collection_modifyitems(items):
+    items.sort(key=lambda item: item.module.__name__ not in FIRST)   # stable: the order within each part stays

@@ -268,7 +268,8 @@ def python_m_osn(*args):
                             stderr=subprocess.PIPE, text=True)
 
 
-STOPPED = ["--source", "random_dot", "--frames", "8", *TINY, "--checkpoint-every", "3"]
+STOPPED_FRAMES = 8
+STOPPED = ["--source", "random_dot", "--frames", str(STOPPED_FRAMES), *TINY, "--checkpoint-every", "3"]
 
 
 @pytest.fixture(scope="module")
@@ -282,11 +283,8 @@ def without_seconds(rows):
     return [{k: v for k, v in row.items() if k != "seconds"} for row in rows]
 
 
-@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_a_stopped_run_resumed_gives_the_rows_of_an_uninterrupted_one(uninterrupted, signum, code, tmp_path):
-    """The signal ends the frame in progress; the checkpoint and the summary are written; --resume alone continues
-    with the same rows, to the last digit, as the run that was not stopped."""
-    out = tmp_path / "out"
+def stop(signum, code, out):
+    """A `python -m osn run` stopped by signum after its third frame: the frames it kept."""
     proc = python_m_osn(*STOPPED, "--out", str(out))
     while len(read_rows(out) if (out / "metrics.csv").exists() else []) < 3:
         assert proc.poll() is None, proc.stderr.read()
@@ -294,10 +292,25 @@ def test_a_stopped_run_resumed_gives_the_rows_of_an_uninterrupted_one(uninterrup
     proc.send_signal(signum)
     assert proc.wait(timeout=60) == code
     stopped = len(read_rows(out))
-    assert 3 <= stopped < len(uninterrupted)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["interrupted"] is True and summary["frames"] == stopped
     assert f"interrupted after {stopped} frames" in proc.stderr.read()
+    return stopped
+
+
+def test_sigterm_stops_a_run_as_an_interrupt_does(tmp_path):
+    """The signal ends the frame in progress; the checkpoint and the summary are written."""
+    assert 3 <= stop(signal.SIGTERM, 143, tmp_path / "out") < STOPPED_FRAMES
+    assert (tmp_path / "out" / "checkpoint.pt").is_file()
+
+
+@pytest.mark.xdist_group("uninterrupted")
+def test_a_stopped_run_resumed_gives_the_rows_of_an_uninterrupted_one(uninterrupted, tmp_path):
+    """An interrupt ends the frame in progress; --resume alone continues with the same rows, to the last digit, as
+    the run that was not stopped."""
+    out = tmp_path / "out"
+    stopped = stop(signal.SIGINT, 130, out)
+    assert 3 <= stopped < len(uninterrupted) == STOPPED_FRAMES
     assert python_m_osn("--resume", str(out)).wait(timeout=120) == 0
     rows = read_rows(out)
     assert without_seconds(rows) == without_seconds(uninterrupted)

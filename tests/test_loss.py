@@ -50,7 +50,7 @@ def test_census_distance_is_blind_to_gain_and_offset_and_sees_a_faint_shifted_te
 def test_census_distance_gradient_is_the_derivative_of_its_value():
     """Its backward is written by hand (one loop over the window, osn.loss._CensusDistance): check it against finite
     differences, for both images, on a patch smaller than the window so the replicate padding is crossed too."""
-    a, b = (torch.rand(2, 3, 5, 6, dtype=torch.float64, requires_grad=True) for _ in range(2))
+    a, b = (torch.rand(1, 3, 4, 5, dtype=torch.float64, requires_grad=True) for _ in range(2))
     assert torch.autograd.gradcheck(census_distance, (a, b))
 
 

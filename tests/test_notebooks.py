@@ -1,8 +1,9 @@
 """The notebooks (one per experiment of §5) run through papermill, in tiers.
 
-Fast tier: every notebook with tiny parameters (a few frames at 32x64 on the CPU); what it records in metrics.json
+Fast tier: every notebook with tiny parameters (two frames at 32x64 on the CPU); what it records in metrics.json
 must be there, finite and in range, and its figures written. Also: the committed notebooks carry no outputs, and a
-notebook asked for a missing GPU or missing data stops with one line that says so.
+notebook asked for missing data stops with one line that says so (as for a missing GPU, which ex.config, the
+notebooks' first call, raises: test_experiments).
 Slow tier (`pytest -m paper`): each notebook at its CPU defaults, against the issue's bars; with OSN_RUNS=DIR,
 on the runs of an earlier `osn report --preset cpu --out DIR` instead of its own.
 """
@@ -14,7 +15,6 @@ from pathlib import Path
 
 import nbformat
 import pytest
-import torch
 
 from conftest import SHARED_DATA, needs_shared
 from osn import paper
@@ -25,7 +25,8 @@ NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
 NAMES = ["prime", "kitti_vo", "synthia", "ablation", "middlebury", "random_dot", "sceneflow", "additions"]
 PARAMETERS = ["preset", "methods", "frames", "height", "width", "max_disp", "data", "checkpoint", "seed", "device",
               "out_dir"]
-TINY = dict(frames=4, height=32, width=64)
+TINY = dict(frames=2, height=32, width=64)
+FRAMES = TINY["frames"]
 LEARNERS = ("paper", "osn")
 METHODS = (*LEARNERS, "sgbm")
 LABELS = {"paper": "osn, the paper's method", "osn": "osn (defaults)", "sgbm": "StereoSGBM"}
@@ -96,6 +97,9 @@ def check_rows(table: dict, methods=METHODS, column="method"):
     assert {LABELS[m] for m in methods} <= {row[column] for row in table["rows"]}, table["rows"]
 
 
+PRIMED = pytest.mark.xdist_group("primed")   # the tests of the `primed` notebook run, on one process
+
+
 @pytest.fixture(scope="module")
 def primed(tmp_path_factory):
     """The prime notebook's tiny run: its metrics, its folder (prime_<method>.pt are the others' checkpoints)."""
@@ -103,22 +107,24 @@ def primed(tmp_path_factory):
     return execute("prime", out, **TINY), out
 
 
+@PRIMED
 def test_prime(primed):
     metrics, out = primed
-    assert metrics["frames"] == 4 and metrics["error"] == "epe"
+    assert metrics["frames"] == FRAMES and metrics["error"] == "epe"
     for m in METHODS:
-        assert metrics[m]["updates"] == (0 if m == "sgbm" else 4)
+        assert metrics[m]["updates"] == (0 if m == "sgbm" else FRAMES)
         for part in ("first", "last"):
             assert within(metrics[m][part]["epe"], 0, 64) and within(metrics[m][part]["d1"], 0, 100)
     for m in LEARNERS:
         assert within(metrics[m]["first"]["loss"]) and metrics[m]["seconds_per_frame"] > 0
         assert (out / metrics["checkpoints"][m]).is_file()
     check_rows(metrics["tables"]["prime"])
-    assert len((out / "prime_frames.csv").read_text().splitlines()) == 1 + 3 * 4     # per frame, not in the report
+    assert len((out / "prime_frames.csv").read_text().splitlines()) == 1 + 3 * FRAMES     # per frame, not in the report
     assert "prime_frames" not in metrics["tables"]
     check_figures(out, metrics)
 
 
+@PRIMED
 def test_the_checkpoints_are_of_their_method(primed):
     from osn import load_checkpoint
     from osn.config import method_of
@@ -128,8 +134,8 @@ def test_the_checkpoints_are_of_their_method(primed):
 
 def test_kitti_vo(tmp_path):
     metrics = execute("kitti_vo", tmp_path / "kitti_vo", **TINY)
-    assert metrics["ground_truth"] and metrics["prime_frames"] == 4
-    assert list(metrics["videos"].values()) == [4] * paper.KITTI_VO_SEQUENCES
+    assert metrics["ground_truth"] and metrics["prime_frames"] == FRAMES
+    assert list(metrics["videos"].values()) == [FRAMES] * paper.KITTI_VO_SEQUENCES
     for method in METHODS:
         check_kitti(metrics[method])
     assert metrics["reported"]["Ours"] == paper.KITTI_VO[-1].values
@@ -139,27 +145,28 @@ def test_kitti_vo(tmp_path):
     check_figures(tmp_path / "kitti_vo", metrics)
 
 
+@PRIMED
 def test_synthia_from_the_primed_checkpoints(primed, tmp_path):
     checkpoint = str(primed[1] / "prime_{method}.pt")
     metrics = execute("synthia", tmp_path / "synthia", **TINY, checkpoint=checkpoint)
     assert metrics["checkpoint"] == checkpoint and not list((tmp_path / "synthia").glob("*.pt"))
-    assert metrics["frames_per_condition"] == 4
+    assert metrics["frames_per_condition"] == FRAMES
     for m in METHODS:
         assert list(metrics["mae"][m]) == ["spring", "dawn", "night"]
         assert all(within(v, 0, 64) for v in metrics["mae"][m].values())
     for m in LEARNERS:
-        assert [(c["frame"], c["condition"]) for c in metrics["changes"][m]] == [(4, "dawn"), (8, "night")]
+        assert [(c["frame"], c["condition"]) for c in metrics["changes"][m]] == [(FRAMES, "dawn"), (2 * FRAMES, "night")]
         assert all(within(c[k]) for c in metrics["changes"][m] for k in ("before", "after", "end"))
     columns = metrics["tables"]["synthia"]["columns"]
     assert all(f"{LABELS[m]}: MAE (px)" in columns for m in METHODS) and any("reported" in c for c in columns)
     check_figures(tmp_path / "synthia", metrics)
 
 
-def check_ablation(metrics: dict, seeds: list[int]):
-    """The four types and the four comparisons of each method, their means over the seeds, and SGBM's row."""
+def check_ablation(metrics: dict, seeds: list[int], learners=LEARNERS):
+    """The four types and the four comparisons of each method run, their means over the seeds, and SGBM's row."""
     assert metrics["seeds"] == seeds and sorted(metrics["by_seed"]) == [str(k) for k in seeds]
-    assert metrics["error"] == "epe"
-    for m in LEARNERS:
+    assert metrics["error"] == "epe" and sorted(metrics["types"]) == sorted(learners)
+    for m in learners:
         assert sorted(metrics["types"][m]) == ["1", "2", "3", "4"]
         for kind, values in metrics["types"][m].items():
             check_kitti(values)
@@ -177,28 +184,31 @@ def check_ablation(metrics: dict, seeds: list[int]):
             assert e["gain"] == pytest.approx(sum(gains) / len(gains))
             assert e["helps in"] == f"{sum(g > 0 for g in gains)} of {len(seeds)} seeds"
     check_kitti(metrics["sgbm"])   # SGBM once on each seed's test video: the reference row
-    check_rows(metrics["tables"]["ablation"], METHODS)
-    check_rows(metrics["tables"]["ablation_effects"], LEARNERS)
+    check_rows(metrics["tables"]["ablation"], (*learners, "sgbm"))
+    check_rows(metrics["tables"]["ablation_effects"], learners)
 
 
+@PRIMED
 def test_ablation(primed, tmp_path):
     """The LSTM nets from the prime notebook, the no-LSTM nets primed in the notebook: one seed."""
     out = tmp_path / "ablation"
     checkpoints = ",".join(str(primed[1] / f"prime_{m}.pt") for m in LEARNERS)
     metrics = execute("ablation", out, **TINY, checkpoint=checkpoints, seeds=1)
-    assert metrics["by_seed"]["0"]["prime_frames"] == {"paper no-LSTM": 4, "osn no-LSTM": 4}
+    assert metrics["by_seed"]["0"]["prime_frames"] == {f"{m} no-LSTM": FRAMES for m in LEARNERS}
     assert all(Path(metrics["by_seed"]["0"]["checkpoints"][f"{m} no-LSTM"]).is_file() for m in LEARNERS)
     check_ablation(metrics, [0])
     check_figures(out, metrics)
 
 
-def test_ablation_over_seeds(tmp_path):
-    """Every net primed here, once per seed; the tables give the seeds' means."""
+def test_ablation_over_seeds_of_a_methods_subset(tmp_path):
+    """Every net primed here, once per seed; the tables give the seeds' means. `methods` picks the rows: osn's
+    defaults and SGBM, not the paper's method."""
     out = tmp_path / "ablation"
-    metrics = execute("ablation", out, **{**TINY, "frames": 2}, seed=3, seeds=2)
-    assert all(s["prime_frames"] == {f"{m} {n}": 2 for m in LEARNERS for n in ("LSTM", "no-LSTM")}
+    metrics = execute("ablation", out, **{**TINY, "frames": 1}, seed=3, seeds=2, methods="osn,sgbm")
+    assert all(s["prime_frames"] == {f"osn {n}": 1 for n in ("LSTM", "no-LSTM")}
                for s in metrics["by_seed"].values())
-    check_ablation(metrics, [3, 4])
+    check_ablation(metrics, [3, 4], learners=["osn"])
+    assert not any(LABELS["paper"] in json.dumps(t["rows"]) for t in metrics["tables"].values())
     assert (out / "ablation_effects_by_seed.csv").is_file()
     with pytest.raises(papermill.PapermillExecutionError) as info:   # one seed's primed nets, two seeds asked
         execute("ablation", tmp_path / "given", **TINY, checkpoint="x.pt", seeds=2)
@@ -206,7 +216,7 @@ def test_ablation_over_seeds(tmp_path):
 
 
 def test_middlebury_motorcycle_at_ground_truth_resolution(tmp_path):
-    metrics = execute("middlebury", tmp_path / "middlebury", frames=3, height=32)
+    metrics = execute("middlebury", tmp_path / "middlebury", frames=FRAMES, height=32)
     scene = metrics["scenes"]["Motorcycle"]
     assert scene["ground_truth_size"] == [500, 741] and scene["input_size"] == [32, 48]   # the scene's aspect ratio
     assert metrics["counted_at"] == "ground-truth resolution"
@@ -234,15 +244,11 @@ def test_random_dot_runs_each_method_as_defined(tmp_path):
     check_figures(tmp_path / "random_dot", metrics)
 
 
-def test_a_methods_subset_runs_only_those(tmp_path):
-    metrics = execute("random_dot", tmp_path / "rd", **TINY, methods="paper")
-    assert "paper" in metrics and "osn" not in metrics and "sgbm" not in metrics
-    assert [row["method"] for row in metrics["tables"]["random_dot"]["rows"]] == [LABELS["paper"]]
-
-
 def test_sceneflow_stands_in_with_driving(tmp_path):
     metrics = execute("sceneflow", tmp_path / "sceneflow", **TINY)
-    assert metrics["stand_in"] and len(metrics["shown"]) == 2 * len(METHODS)
+    frames = sorted({row["frame"] for row in metrics["shown"]})
+    assert metrics["stand_in"] and [(row["frame"], row["method"]) for row in metrics["shown"]] == [
+        (f, LABELS[m]) for f in frames for m in METHODS]
     assert all(within(row["epe"], 0, 64) and within(row["photo"], 0, 1) for row in metrics["shown"])
     check_rows(metrics["tables"]["sceneflow"])
     check_figures(tmp_path / "sceneflow", metrics)
@@ -251,7 +257,7 @@ def test_sceneflow_stands_in_with_driving(tmp_path):
 def test_additions_steps_from_the_paper_to_osn(tmp_path):
     from osn.config import ADDITIONS, METHODS as FIELDS
 
-    metrics = execute("additions", tmp_path / "additions", frames=2, height=32, width=64, steps="cumulative,alone")
+    metrics = execute("additions", tmp_path / "additions", **{**TINY, "frames": 1}, steps="cumulative,alone")
     steps = list(metrics["steps"])
     assert steps[0] == "paper" and metrics["steps"]["paper"] == {}
     cumulative = [s for s in steps if "+" in s]
@@ -268,9 +274,12 @@ def test_additions_steps_from_the_paper_to_osn(tmp_path):
 
 @needs_shared
 def test_middlebury_runs_every_scene_under_a_root_of_several_years(tmp_path):
-    metrics = execute("middlebury", tmp_path / "mb", frames=2, height=32, data=str(SHARED_DATA / "middlebury"),
-                      methods="osn,sgbm")
-    assert {"Motorcycle", "Art", "Cones", "tsukuba", "Plastic"} <= set(metrics["scenes"])
+    root = tmp_path / "middlebury"              # a scene of each year of the shared root, as the years lay them out
+    for scene in ("2001/tsukuba", "2003/Cones", "2005/Art", "2006/Plastic", "2014/trainingQ/Motorcycle"):
+        (root / scene).parent.mkdir(parents=True, exist_ok=True)
+        (root / scene).symlink_to(SHARED_DATA / "middlebury" / scene)
+    metrics = execute("middlebury", tmp_path / "mb", frames=1, height=32, data=str(root), methods="osn,sgbm")
+    assert sorted(metrics["scenes"]) == sorted(["Motorcycle", "Art", "Cones", "tsukuba", "Plastic"])
     assert all(within(s["osn"]["bad1"], 0, 100) and within(s["sgbm"]["bad1"], 0, 100)
                for s in metrics["scenes"].values())
     for method in ("osn", "sgbm"):   # the table's summary: each method's mean over the scenes
@@ -281,9 +290,9 @@ def test_middlebury_runs_every_scene_under_a_root_of_several_years(tmp_path):
 
 @needs_shared
 def test_kitti_vo_without_ground_truth_shows_the_photometric_error(tmp_path):
-    metrics = execute("kitti_vo", tmp_path / "kv", frames=3, height=32, width=96,
+    metrics = execute("kitti_vo", tmp_path / "kv", frames=FRAMES, height=32, width=96,
                       data=str(SHARED_DATA / "kitti_raw" / "2011_09_26"))
-    assert not metrics["ground_truth"] and metrics["videos"] == {"2011_09_26_drive_0001_sync (frames 3-)": 3}
+    assert not metrics["ground_truth"] and metrics["videos"] == {f"2011_09_26_drive_0001_sync (frames {FRAMES}-)": FRAMES}
     assert all(within(metrics[m]["photo"], 0, 1) for m in METHODS)
     check_figures(tmp_path / "kv", metrics)
 
@@ -301,14 +310,7 @@ def test_missing_data_names_the_command_that_fetches_it(tmp_path):
     assert info.value.ename == "MissingData"
     assert info.value.traceback[-1].count("\n") == 0 and "Traceback" not in "".join(info.value.traceback)  # one line
     assert "not found; get it with: python data_scripts/sceneflow.py --root" in info.value.evalue
-
-
-@pytest.mark.skipif(torch.cuda.is_available(), reason="a GPU is here")
-def test_gpu_preset_without_a_gpu_says_so(tmp_path):
-    with pytest.raises(papermill.PapermillExecutionError) as info:
-        execute("random_dot", tmp_path / "gpu", preset="gpu", frames=2)
-    assert info.value.ename == "NoGPU" and "torch sees no CUDA GPU" in info.value.evalue
-    assert not (tmp_path / "gpu" / "metrics.json").exists()
+    assert not (tmp_path / "missing" / "metrics.json").exists()
 
 
 # --- slow tier: the CPU defaults, both methods, and the bars osn's defaults are held to ---------------------------
@@ -331,6 +333,7 @@ def cpu_default(tmp_path_factory):
 
 
 @pytest.mark.paper
+@pytest.mark.xdist_group("cpu_default")
 @pytest.mark.parametrize("name", [n for n in NAMES if n != "additions"])
 def test_paper_every_table_carries_both_methods_and_sgbm(cpu_default, name):
     for table_name, table in cpu_default(name)["tables"].items():
@@ -339,6 +342,7 @@ def test_paper_every_table_carries_both_methods_and_sgbm(cpu_default, name):
 
 
 @pytest.mark.paper
+@pytest.mark.xdist_group("cpu_default")
 def test_paper_prime_converges(cpu_default):
     metrics = cpu_default("prime")
     for m in LEARNERS:
@@ -347,6 +351,7 @@ def test_paper_prime_converges(cpu_default):
 
 
 @pytest.mark.paper
+@pytest.mark.xdist_group("cpu_default")
 def test_paper_kitti_vo(cpu_default):
     metrics = cpu_default("kitti_vo")
     for m in METHODS:
@@ -354,12 +359,14 @@ def test_paper_kitti_vo(cpu_default):
 
 
 @pytest.mark.paper
+@pytest.mark.xdist_group("cpu_default")
 def test_paper_middlebury_osn_beats_sgbm_on_motorcycle(cpu_default):
     scene = cpu_default("middlebury")["scenes"]["Motorcycle"]
     assert scene["osn"]["bad1"] < scene["sgbm"]["bad1"], scene
 
 
 @pytest.mark.paper
+@pytest.mark.xdist_group("cpu_default")
 @needs_shared
 def test_paper_middlebury_osn_beats_sgbm_on_every_shared_scene(cpu_default):
     metrics = cpu_default("middlebury", data=str(SHARED_DATA / "middlebury"))
@@ -369,12 +376,14 @@ def test_paper_middlebury_osn_beats_sgbm_on_every_shared_scene(cpu_default):
 
 
 @pytest.mark.paper
+@pytest.mark.xdist_group("cpu_default")
 def test_paper_random_dot_osn_beats_sgbm(cpu_default):
     metrics = cpu_default("random_dot")
     assert metrics["osn"]["bad1_noc"] < metrics["sgbm"]["bad1_noc"], metrics["osn"]
 
 
 @pytest.mark.paper
+@pytest.mark.xdist_group("cpu_default")
 def test_paper_season_curve_rises_at_each_change_and_falls_back(cpu_default):
     metrics = cpu_default("synthia")
     for change in metrics["changes"]["osn"]:
@@ -382,12 +391,14 @@ def test_paper_season_curve_rises_at_each_change_and_falls_back(cpu_default):
 
 
 @pytest.mark.paper
+@pytest.mark.xdist_group("cpu_default")
 def test_paper_ablation_backprop_and_lstm_help_osn(cpu_default):
     effects = cpu_default("ablation")["effects"]["osn"]
     assert all(e["gain"] > 0 for e in effects if e["types"] in ("4 against 3", "2 against 1")), effects
 
 
 @pytest.mark.paper
+@pytest.mark.xdist_group("cpu_default")
 def test_paper_sceneflow_stand_in_learns(cpu_default):
     metrics = cpu_default("sceneflow")
     for m in LEARNERS:
@@ -395,6 +406,7 @@ def test_paper_sceneflow_stand_in_learns(cpu_default):
 
 
 @pytest.mark.paper
+@pytest.mark.xdist_group("cpu_default")
 @needs_shared
 def test_paper_additions_on_every_shared_scene(cpu_default):
     metrics = cpu_default("additions", data=str(SHARED_DATA / "middlebury"))

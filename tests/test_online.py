@@ -20,6 +20,38 @@ def video(n, seed=0):
     return random_dot(frames=n, height=32, width=64, max_disp=16, seed=seed)
 
 
+@pytest.mark.parametrize("momentum", [0.0, 0.5])
+def test_rmsprop_steps_as_torch_optim_does_once_its_mean_square_starts_at_the_first_gradients_square(momentum):
+    from osn.online import RMSProp
+
+    torch.manual_seed(0)
+    ours, theirs = ([torch.nn.Parameter(torch.randn(4, 3)), torch.nn.Parameter(torch.randn(5))] for _ in range(2))
+    for a, b in zip(ours, theirs):
+        b.data.copy_(a.data)
+    mine = RMSProp(ours, lr=1e-3, alpha=0.9, momentum=momentum)
+    reference = torch.optim.RMSprop(theirs, lr=1e-3, alpha=0.9, eps=1e-8, momentum=momentum, foreach=True)
+    for step in range(3):
+        grads = [torch.randn_like(p) for p in ours]
+        for p, q, g in zip(ours, theirs, grads):
+            p.grad, q.grad = g.clone(), g.clone()
+        if step == 0:                                           # the first gradient's square, not torch's zeros
+            for p in theirs:
+                reference.state[p] = {"step": torch.tensor(0.0), "square_avg": p.grad ** 2}
+                if momentum:
+                    reference.state[p]["momentum_buffer"] = torch.zeros_like(p)
+        mine.step()
+        reference.step()
+        assert all(torch.equal(a, b) for a, b in zip(ours, theirs)), step
+    ours[1].grad = None                                          # a weight without a gradient keeps its value
+    before = ours[1].detach().clone()
+    ours[0].grad = torch.ones_like(ours[0])
+    mine.step()
+    assert torch.equal(ours[1], before)
+    restored = RMSProp(ours, lr=1e-3, alpha=0.9, momentum=momentum)
+    restored.load_state_dict(reference.state_dict())             # torch.optim's state_dict shape is read too
+    assert torch.equal(restored.state[ours[0]]["square_avg"], reference.state[theirs[0]]["square_avg"])
+
+
 def test_every_parameter_gets_a_gradient():
     session = Session.create(CFG)
     frames = list(video(2))
@@ -167,11 +199,11 @@ def test_learning_happens_on_a_random_dot_video():
 
 @needs_shared
 def test_learning_on_a_real_middlebury_pair_does_not_collapse():
-    """Cones (Middlebury 2003, quarter size) repeated at 64x80 for 60 frames: the error falls and the disparity
+    """Cones (Middlebury 2003, quarter size) repeated at 64x80 for 40 frames: the error falls and the disparity
     map keeps its structure (no single disparity everywhere)."""
     [pair] = list(middlebury(SHARED_DATA / "middlebury" / "2003" / "Cones"))
     cfg = Config(height=64, width=80, max_disp=64)
-    results = list(run_online(Session.create(cfg), repeat(pair, 60)))
+    results = list(run_online(Session.create(cfg), repeat(pair, 40)))
     first, last = results[0].metrics["epe"], np.mean([r.metrics["epe"] for r in results[-5:]])
     assert last < 0.6 * first, (first, last)
     valid = pair.valid
