@@ -240,13 +240,13 @@ def breakdown(cfg: Config, *, warmup: int) -> list[tuple[str, float, float, floa
     return rows
 
 
-def matmul_rate(device: str, *, n: int = 2048, repeats: int = 3) -> float:
+def matmul_rate(device: str, *, n: int, repeats: int = 3) -> float:
     """This machine's float32 matmul FLOP/s, best of `repeats` n x n @ n x n products."""
     a, b = torch.randn(n, n, device=device), torch.randn(n, n, device=device)
     return 2 * n ** 3 / timed(lambda: torch.mm(a, b), device, repeats)
 
 
-def bandwidth(device: str, *, mib_size: int = 256) -> float:
+def bandwidth(device: str, *, mib_size: int) -> float:
     """Bytes/s of a large float32 tensor copy (read + write)."""
     src = torch.randn(mib_size * 2 ** 18, device=device)
     dst = torch.empty_like(src)

@@ -221,8 +221,8 @@ def main(argv: list[str] | None = None) -> dict:
                            "height": cfg.height, "scenes": args.scenes, "kitti_pseudo_max_disp": KITTI_MAX_DISP,
                            "seconds": time.perf_counter() - start},
               "tables": {"real_scenes": {"columns": COLUMNS, "rows": rows},
-                         "kitti_passes": table_record(passes, passes[0] if passes else [])},
-              "kitti_frames": table_record(frame_rows, frame_rows[0] if frame_rows else [])}
+                         "kitti_passes": table_record(passes)},
+              "kitti_frames": table_record(frame_rows)}
     print(f"{title}\n{result['machine']['date']}, torch {torch.__version__}, {cfg.device}, "
           f"{torch.get_num_threads()} threads, {result['protocol']['seconds']:.0f} s\n")
     print(markdown(rows, COLUMNS), end="")

@@ -186,9 +186,11 @@ def write_table(rows: list[dict], out_dir, name: str, columns=None) -> str:
     return text
 
 
-def table_record(rows: list[dict], columns) -> dict:
-    """A table as the report reads it (metrics.json's "tables", a speed file's): every column of every row."""
-    return {"columns": list(columns), "rows": [{c: row.get(c) for c in columns} for row in rows]}
+def table_record(rows: list[dict], columns=None) -> dict:
+    """A table as the report reads it (metrics.json's "tables", a speed file's): every column of every row; the
+    columns by default the first row's."""
+    columns = list(rows[0] if rows else []) if columns is None else list(columns)
+    return {"columns": columns, "rows": [{c: row.get(c) for c in columns} for row in rows]}
 
 
 def plain(value):

@@ -31,4 +31,10 @@ FIRST = ("test_online", "test_notebooks", "test_benchmark", "test_report", "test
 
 
 def pytest_collection_modifyitems(items):
-    items.sort(key=lambda item: item.module.__name__ not in FIRST)   # stable: the order within each part stays
+    """The modules of FIRST first (a stable sort: the order within each part stays). A module's tests that use one of
+    its module-scoped fixtures (a notebook's run, the report's, the CLI's) go to one process (xdist_group, for
+    --dist loadgroup), so that the fixture is made once; the other tests go wherever a process is free."""
+    items.sort(key=lambda item: item.module.__name__ not in FIRST)
+    for item in items:
+        if any(defs[-1].scope == "module" for defs in item._fixtureinfo.name2fixturedefs.values()):
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))

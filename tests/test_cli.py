@@ -304,7 +304,6 @@ def test_sigterm_stops_a_run_as_an_interrupt_does(tmp_path):
     assert (tmp_path / "out" / "checkpoint.pt").is_file()
 
 
-@pytest.mark.xdist_group("uninterrupted")
 def test_a_stopped_run_resumed_gives_the_rows_of_an_uninterrupted_one(uninterrupted, tmp_path):
     """An interrupt ends the frame in progress; --resume alone continues with the same rows, to the last digit, as
     the run that was not stopped."""

@@ -97,9 +97,6 @@ def check_rows(table: dict, methods=METHODS, column="method"):
     assert {LABELS[m] for m in methods} <= {row[column] for row in table["rows"]}, table["rows"]
 
 
-PRIMED = pytest.mark.xdist_group("primed")   # the tests of the `primed` notebook run, on one process
-
-
 @pytest.fixture(scope="module")
 def primed(tmp_path_factory):
     """The prime notebook's tiny run: its metrics, its folder (prime_<method>.pt are the others' checkpoints)."""
@@ -107,7 +104,6 @@ def primed(tmp_path_factory):
     return execute("prime", out, **TINY), out
 
 
-@PRIMED
 def test_prime(primed):
     metrics, out = primed
     assert metrics["frames"] == FRAMES and metrics["error"] == "epe"
@@ -124,7 +120,6 @@ def test_prime(primed):
     check_figures(out, metrics)
 
 
-@PRIMED
 def test_the_checkpoints_are_of_their_method(primed):
     from osn import load_checkpoint
     from osn.config import method_of
@@ -145,7 +140,6 @@ def test_kitti_vo(tmp_path):
     check_figures(tmp_path / "kitti_vo", metrics)
 
 
-@PRIMED
 def test_synthia_from_the_primed_checkpoints(primed, tmp_path):
     checkpoint = str(primed[1] / "prime_{method}.pt")
     metrics = execute("synthia", tmp_path / "synthia", **TINY, checkpoint=checkpoint)
@@ -188,7 +182,6 @@ def check_ablation(metrics: dict, seeds: list[int], learners=LEARNERS):
     check_rows(metrics["tables"]["ablation_effects"], learners)
 
 
-@PRIMED
 def test_ablation(primed, tmp_path):
     """The LSTM nets from the prime notebook, the no-LSTM nets primed in the notebook: one seed."""
     out = tmp_path / "ablation"
@@ -333,7 +326,6 @@ def cpu_default(tmp_path_factory):
 
 
 @pytest.mark.paper
-@pytest.mark.xdist_group("cpu_default")
 @pytest.mark.parametrize("name", [n for n in NAMES if n != "additions"])
 def test_paper_every_table_carries_both_methods_and_sgbm(cpu_default, name):
     for table_name, table in cpu_default(name)["tables"].items():
@@ -342,7 +334,6 @@ def test_paper_every_table_carries_both_methods_and_sgbm(cpu_default, name):
 
 
 @pytest.mark.paper
-@pytest.mark.xdist_group("cpu_default")
 def test_paper_prime_converges(cpu_default):
     metrics = cpu_default("prime")
     for m in LEARNERS:
@@ -351,7 +342,6 @@ def test_paper_prime_converges(cpu_default):
 
 
 @pytest.mark.paper
-@pytest.mark.xdist_group("cpu_default")
 def test_paper_kitti_vo(cpu_default):
     metrics = cpu_default("kitti_vo")
     for m in METHODS:
@@ -359,14 +349,12 @@ def test_paper_kitti_vo(cpu_default):
 
 
 @pytest.mark.paper
-@pytest.mark.xdist_group("cpu_default")
 def test_paper_middlebury_osn_beats_sgbm_on_motorcycle(cpu_default):
     scene = cpu_default("middlebury")["scenes"]["Motorcycle"]
     assert scene["osn"]["bad1"] < scene["sgbm"]["bad1"], scene
 
 
 @pytest.mark.paper
-@pytest.mark.xdist_group("cpu_default")
 @needs_shared
 def test_paper_middlebury_osn_beats_sgbm_on_every_shared_scene(cpu_default):
     metrics = cpu_default("middlebury", data=str(SHARED_DATA / "middlebury"))
@@ -376,14 +364,12 @@ def test_paper_middlebury_osn_beats_sgbm_on_every_shared_scene(cpu_default):
 
 
 @pytest.mark.paper
-@pytest.mark.xdist_group("cpu_default")
 def test_paper_random_dot_osn_beats_sgbm(cpu_default):
     metrics = cpu_default("random_dot")
     assert metrics["osn"]["bad1_noc"] < metrics["sgbm"]["bad1_noc"], metrics["osn"]
 
 
 @pytest.mark.paper
-@pytest.mark.xdist_group("cpu_default")
 def test_paper_season_curve_rises_at_each_change_and_falls_back(cpu_default):
     metrics = cpu_default("synthia")
     for change in metrics["changes"]["osn"]:
@@ -391,14 +377,12 @@ def test_paper_season_curve_rises_at_each_change_and_falls_back(cpu_default):
 
 
 @pytest.mark.paper
-@pytest.mark.xdist_group("cpu_default")
 def test_paper_ablation_backprop_and_lstm_help_osn(cpu_default):
     effects = cpu_default("ablation")["effects"]["osn"]
     assert all(e["gain"] > 0 for e in effects if e["types"] in ("4 against 3", "2 against 1")), effects
 
 
 @pytest.mark.paper
-@pytest.mark.xdist_group("cpu_default")
 def test_paper_sceneflow_stand_in_learns(cpu_default):
     metrics = cpu_default("sceneflow")
     for m in LEARNERS:
@@ -406,7 +390,6 @@ def test_paper_sceneflow_stand_in_learns(cpu_default):
 
 
 @pytest.mark.paper
-@pytest.mark.xdist_group("cpu_default")
 @needs_shared
 def test_paper_additions_on_every_shared_scene(cpu_default):
     metrics = cpu_default("additions", data=str(SHARED_DATA / "middlebury"))

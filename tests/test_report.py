@@ -15,7 +15,6 @@ import pytest
 from osn import report
 
 pytest.importorskip("papermill")
-pytestmark = pytest.mark.xdist_group("report")      # one process makes the `run` fixture, for every test here
 
 RAN = ["random_dot"]
 FAILED = "sceneflow"
