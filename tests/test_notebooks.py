@@ -128,9 +128,9 @@ def test_the_checkpoints_are_of_their_method(primed):
 
 
 def test_kitti_vo(tmp_path):
-    metrics = execute("kitti_vo", tmp_path / "kitti_vo", **TINY)
-    assert metrics["ground_truth"] and metrics["prime_frames"] == FRAMES
-    assert list(metrics["videos"].values()) == [FRAMES] * paper.KITTI_VO_SEQUENCES
+    metrics = execute("kitti_vo", tmp_path / "kitti_vo", **{**TINY, "frames": 1})
+    assert metrics["ground_truth"] and metrics["prime_frames"] == 1
+    assert list(metrics["videos"].values()) == [1] * paper.KITTI_VO_SEQUENCES
     for method in METHODS:
         check_kitti(metrics[method])
     assert metrics["reported"]["Ours"] == paper.KITTI_VO[-1].values

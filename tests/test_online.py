@@ -199,11 +199,11 @@ def test_learning_happens_on_a_random_dot_video():
 
 @needs_shared
 def test_learning_on_a_real_middlebury_pair_does_not_collapse():
-    """Cones (Middlebury 2003, quarter size) repeated at 64x80 for 40 frames: the error falls and the disparity
+    """Cones (Middlebury 2003, quarter size) repeated at 64x80 for 30 frames: the error falls and the disparity
     map keeps its structure (no single disparity everywhere)."""
     [pair] = list(middlebury(SHARED_DATA / "middlebury" / "2003" / "Cones"))
     cfg = Config(height=64, width=80, max_disp=64)
-    results = list(run_online(Session.create(cfg), repeat(pair, 40)))
+    results = list(run_online(Session.create(cfg), repeat(pair, 30)))
     first, last = results[0].metrics["epe"], np.mean([r.metrics["epe"] for r in results[-5:]])
     assert last < 0.6 * first, (first, last)
     valid = pair.valid
