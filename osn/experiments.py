@@ -40,11 +40,20 @@ FETCH = {
 
 # --- configuration -------------------------------------------------------------------------------------------------
 
-def config(preset: str = "cpu", *, height=None, width=None, max_disp=None, seed=None, device=None) -> Config:
-    """PRESETS[preset] with the notebook parameters that are set (None or "" keep the preset's value). Stops with one
-    line when the device is a GPU that torch does not see, or the size is one the network cannot take."""
+# the input size of the CPU protocol of a study that does not fit the CPU budget (30 minutes on this project's 2-core
+# CPU) at the cpu preset's 128x256: the ablation (three seeds), the KITTI VO table and the season video
+SMALL = (96, 192)
+
+
+def config(preset: str = "cpu", *, height=None, width=None, max_disp=None, seed=None, device=None,
+           small: bool = False) -> Config:
+    """PRESETS[preset] with the notebook parameters that are set (None or "" keep the preset's value); small: the
+    cpu preset at SMALL instead of 128x256. Stops with one line when the device is a GPU that torch does not see, or
+    the size is one the network cannot take."""
     if preset not in PRESETS:
         raise UsageError(f"preset {preset!r}: not one of {', '.join(PRESETS)}")
+    if small and preset == "cpu":
+        height, width = height or SMALL[0], width or SMALL[1]
     given = dict(height=height, width=width, max_disp=max_disp, seed=seed, device=device)
     cfg = PRESETS[preset].replace(**{k: v for k, v in given.items() if v not in (None, "")})
     return cfg.runnable(f" (preset {preset!r})")

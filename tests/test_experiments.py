@@ -28,6 +28,9 @@ def test_config_keeps_the_preset_where_a_parameter_is_unset_and_stops_on_bad_inp
     assert ex.config("cpu", height=None, width="", device="") == PRESETS["cpu"]
     assert ex.config("cpu", height=64, width=96, seed=3).replace(seed=0) == PRESETS["cpu"].replace(height=64,
                                                                                                         width=96)
+    assert (ex.config("cpu", small=True).height, ex.config("cpu", small=True).width) == ex.SMALL   # a CPU protocol
+    assert ex.config("cpu", height=64, small=True).height == 64                  # a given size wins
+    assert ex.config("paper", small=True) == PRESETS["paper"]                   # the other presets keep theirs
     with pytest.raises(UsageError, match="multiples of 16"):
         ex.config("cpu", height=40)
     with pytest.raises(UsageError, match="not one of"):
