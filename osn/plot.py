@@ -52,7 +52,8 @@ def running_mean(values, window: int) -> np.ndarray:
         return np.where(count > 0, total / count, np.nan)
 
 
-def _cycle() -> list:
+def colours() -> list:
+    """matplotlib's colour cycle: the colours curves() gives its labels, in order."""
     import matplotlib
 
     return matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -62,7 +63,7 @@ def curves(series: dict, *, ax, ylabel: str = "", smooth: int = 1, logy: bool = 
            colors: dict | None = None) -> list:
     """One line per label against the frame index; smooth > 1 draws the running mean over that many frames, with
     the raw values faint behind it. colors: label -> colour (default: matplotlib's cycle in the order given)."""
-    cycle = _cycle()
+    cycle = colours()
     colors = colors or {label: cycle[i % len(cycle)] for i, label in enumerate(series)}
     artists = []
     for label, values in series.items():
@@ -97,7 +98,7 @@ def condition_changes(conditions, *, ax) -> list:
 def relative_error(series: dict, baseline: str, *, ax, smooth: int = 1) -> list:
     """(e_baseline - e) / e_baseline per frame for every other series (Figure 8, right: higher is better), each in
     the colour `curves` gives it when drawing all the series; the baseline is the line at 0."""
-    cycle = _cycle()
+    cycle = colours()
     colors = {label: cycle[i % len(cycle)] for i, label in enumerate(series)}
     base = np.asarray(series[baseline], dtype=float)
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 import nbformat
+import numpy as np
 import pytest
 
 from conftest import SHARED_DATA, needs_shared
@@ -229,10 +230,14 @@ def test_middlebury_motorcycle_at_ground_truth_resolution(tmp_path):
     check_figures(tmp_path / "middlebury", metrics)
 
 
-def test_random_dot_runs_each_method_as_defined(tmp_path):
-    metrics = execute("random_dot", tmp_path / "random_dot", **TINY)
+def test_random_dot_runs_each_method_as_defined_and_means_the_seeds(tmp_path):
+    metrics = execute("random_dot", tmp_path / "random_dot", **TINY, seed=3, seeds=2)
+    assert metrics["seeds"] == [3, 4]
     for method in METHODS:
         assert within(metrics[method]["bad1_noc"], 0, 100) and within(metrics[method]["epe"], 0, 64)
+        per_seed = [metrics["by_seed"][str(k)][method]["bad1_noc"] for k in metrics["seeds"]]
+        assert metrics[method]["bad1_noc"] == pytest.approx(np.mean(per_seed))
+        assert metrics["sd_bad1_noc"][method] == pytest.approx(np.std(per_seed, ddof=1))
     check_rows(metrics["tables"]["random_dot"])
     check_figures(tmp_path / "random_dot", metrics)
 
