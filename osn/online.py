@@ -147,6 +147,7 @@ def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
     and the cLSTMs reset.
     """
     cfg, model = session.cfg, session.model
+    torch.set_flush_denormal(True)   # x86: denormal floats (a peaked soft-argmin's far tails) made CPU steps 3-4x slower
     kind, every = cfg.schedule()
     weights = LossWeights.of(cfg)
     blocks = {name: [p for m in modules for p in m.parameters()] for name, modules in model.blocks().items()}

@@ -146,6 +146,15 @@ def test_prediction_is_scored_before_the_update():
     assert result.metrics["epe"] == before.metrics["epe"]
 
 
+def test_a_run_flushes_denormal_floats_to_zero():
+    # on x86 a denormal operand makes a float op many times slower; a peaked soft-argmin's tails made steps 3-4x slower
+    torch.set_flush_denormal(False)
+    denormal = torch.tensor([1e-39])
+    assert (denormal * 1.0).item() != 0
+    next(run_online(Session.create(CFG), video(1)))
+    assert (denormal * 1.0).item() == 0
+
+
 def test_same_seed_same_run_and_another_seed_differs():
     runs = [[r.disp for r in run_online(Session.create(CFG.replace(seed=s)), video(3))] for s in (0, 0, 1)]
     assert all(np.array_equal(a, b) for a, b in zip(runs[0], runs[1]))
