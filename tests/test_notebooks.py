@@ -239,6 +239,7 @@ def test_random_dot_runs_each_method_as_defined_and_means_the_seeds(tmp_path):
         assert metrics[method]["bad1_noc"] == pytest.approx(np.mean(per_seed))
         assert metrics["sd_bad1_noc"][method] == pytest.approx(np.std(per_seed, ddof=1))
     check_rows(metrics["tables"]["random_dot"])
+    check_rows(metrics["tables"]["random_dot_by_seed"])
     check_figures(tmp_path / "random_dot", metrics)
 
 
