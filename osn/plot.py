@@ -52,19 +52,19 @@ def running_mean(values, window: int) -> np.ndarray:
         return np.where(count > 0, total / count, np.nan)
 
 
-def colours() -> list:
-    """matplotlib's colour cycle: the colours curves() gives its labels, in order."""
+def colour_map(labels) -> dict:
+    """label -> colour: matplotlib's colour cycle in the order given (what curves() gives its labels by default)."""
     import matplotlib
 
-    return matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
+    cycle = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
+    return {label: cycle[i % len(cycle)] for i, label in enumerate(labels)}
 
 
 def curves(series: dict, *, ax, ylabel: str = "", smooth: int = 1, logy: bool = False,
            colors: dict | None = None) -> list:
     """One line per label against the frame index; smooth > 1 draws the running mean over that many frames, with
     the raw values faint behind it. colors: label -> colour (default: matplotlib's cycle in the order given)."""
-    cycle = colours()
-    colors = colors or {label: cycle[i % len(cycle)] for i, label in enumerate(series)}
+    colors = colors or colour_map(series)
     artists = []
     for label, values in series.items():
         values = np.asarray(values, dtype=float)
@@ -98,8 +98,7 @@ def condition_changes(conditions, *, ax) -> list:
 def relative_error(series: dict, baseline: str, *, ax, smooth: int = 1) -> list:
     """(e_baseline - e) / e_baseline per frame for every other series (Figure 8, right: higher is better), each in
     the colour `curves` gives it when drawing all the series; the baseline is the line at 0."""
-    cycle = colours()
-    colors = {label: cycle[i % len(cycle)] for i, label in enumerate(series)}
+    colors = colour_map(series)
     base = np.asarray(series[baseline], dtype=float)
     with np.errstate(invalid="ignore", divide="ignore"):
         relative = {k: running_mean((base - np.asarray(v, float)) / base, smooth)
