@@ -6,7 +6,9 @@ benchmarks' JSON files (write_speed's shape). `--from DIR` rebuilds the report f
 running anything; the same folder gives the same bytes.
 
 The output folder (--out, default out/report): <notebook>/ (each notebook's out_dir), <notebook>.ipynb (its executed
-copy), report.json (the run's command, commit, date and machine) and speed/*.json (--run-speed's benchmark).
+copy), report.json (the run's command, commit, date and machine), speed/*.json (--run-speed's benchmark) and,
+where it is added, paper_tests.xml (`OSN_RUNS=DIR python -m pytest -m paper --junitxml DIR/paper_tests.xml`: the
+slow tier's bars checked on the folder's runs), which gets a section.
 
     osn report --preset cpu --jobs 2                  # every notebook into out/report, then docs/results.md
     osn report --notebooks prime,random_dot --frames 4 -p height 32 -p width 64 -p random_dot.methods osn
@@ -30,6 +32,7 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
+from xml.etree import ElementTree
 
 import torch
 
@@ -42,6 +45,8 @@ NOTEBOOKS = ROOT / "notebooks"
 BENCHMARK = ROOT / "benchmarks" / "online_step.py"
 RECORD = "report.json"   # in the output folder: the run's command, commit, date and machine, and its notebooks
 SPEED = "speed"          # in the output folder: the speed files --run-speed wrote, part of the folder's report
+TESTS = "paper_tests.xml"  # in the output folder: the JUnit XML of `pytest -m paper` on its runs (OSN_RUNS=DIR)
+OUTCOMES = {"failure": "**failed**", "error": "**error**", "skipped": "skipped"}   # a JUnit test case's child tag
 SHORTCUTS = {"frames": int, "height": int, "width": int, "seed": int, "device": str}   # --NAME V: -p NAME V
 FOLD = 20                # a table with more rows than this is folded (<details>)
 REPORT = "docs/results.md"  # the report that --to writes by default
@@ -377,6 +382,8 @@ def build(folder: Path, *, to: Path, speed=(), names=None) -> tuple[str, list[st
     parts += [notebook_section(r, folder, to.parent) for r in results]
     if speeds:
         parts.append("## Speed\n\n" + "\n".join(speed_section(s) for s in speeds))
+    if (folder / TESTS).is_file():
+        parts.append(tests_section(folder / TESTS))
     text = "\n".join(parts)
     to.write_text(text)
     return text, [r.name for r in results if r.failed]
@@ -467,6 +474,24 @@ def speed_section(speed: dict) -> str:
     return (f"### {speed['title']}\n\n" + (f"{made}\n\n" if made else "")
             + (facts(speed["machine"]) + "\n" if speed.get("machine") else "") + tables(speed["tables"]))
 
+
+def tests_section(path: Path) -> str:
+    """The slow tier's bars checked on this folder's runs: a row per test case of the JUnit XML, its outcome and
+    the first line of its message."""
+    try:
+        cases = list(ElementTree.parse(path).iter("testcase"))
+    except (OSError, ElementTree.ParseError) as e:
+        raise UsageError(f"{path}: unreadable ({one_line(e)})") from None
+    rows = []
+    for case in cases:
+        problem = next((c for c in case if c.tag in ("failure", "error", "skipped")), None)
+        lines = [] if problem is None else (problem.get("message") or problem.text or "").strip().splitlines()
+        rows.append({"test": code(case.get("name")),
+                     "outcome": "passed" if problem is None else OUTCOMES[problem.tag],
+                     "message": code(lines[0][:200]) if lines else ""})
+    return (f"## `pytest -m paper` on these runs\n\n`OSN_RUNS={path.parent} python -m pytest -m paper "
+            f"--junitxml {path}` (tests/test_notebooks.py: the bars osn's defaults are held to, checked on the runs "
+            f"above; a failure is a result, not hidden).\n\n" + markdown(rows, ["test", "outcome", "message"]))
 
 if __name__ == "__main__":
     sys.exit(main(parser().parse_args()))

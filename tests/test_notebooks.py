@@ -317,15 +317,19 @@ def test_missing_data_names_the_command_that_fetches_it(tmp_path):
 @pytest.fixture(scope="module")
 def cpu_default(tmp_path_factory):
     """Each notebook at its CPU defaults (data as given), run once per test module: its metrics. With OSN_RUNS=DIR,
-    the metrics of an earlier run where DIR has them (an `osn report --preset cpu --out DIR`: DIR/<notebook>/; a run
-    given data: DIR/<notebook>-<the data folder's name>/), so that the bars are checked on the report's runs."""
+    the metrics of the earlier runs in DIR instead (an `osn report --preset cpu --out DIR`: DIR/<notebook>/; a run
+    given data: DIR/<notebook>-<the data folder's name>/), so that the bars are checked on the report's runs; a test
+    whose run DIR does not have skips, naming it."""
     runs, earlier = {}, os.environ.get("OSN_RUNS")
 
     def run(name: str, **parameters) -> dict:
         key = (name, *sorted(parameters.items()))
         if key not in runs:
             folder = Path(earlier or ".") / "-".join([name, *(Path(v).name for v in parameters.values())])
-            runs[key] = (json.loads((folder / "metrics.json").read_text()) if earlier and folder.is_dir() else
+            if earlier and not (folder / "metrics.json").is_file():
+                pytest.skip(f"OSN_RUNS={earlier} has no run of {name}{' with ' if parameters else ''}"
+                            f"{', '.join(f'{k}={os.path.relpath(v)}' for k, v in parameters.items())}: no {folder}/metrics.json")
+            runs[key] = (json.loads((folder / "metrics.json").read_text()) if earlier else
                          execute(name, tmp_path_factory.mktemp(name) / name, **parameters))
         return runs[key]
     return run
@@ -357,29 +361,33 @@ def test_paper_kitti_vo(cpu_default):
 @pytest.mark.paper
 def test_paper_middlebury_osn_beats_sgbm_on_motorcycle(cpu_default):
     scene = cpu_default("middlebury")["scenes"]["Motorcycle"]
-    assert scene["osn"]["bad1"] < scene["sgbm"]["bad1"], scene
+    assert scene["osn"]["bad1"] < scene["sgbm"]["bad1"], \
+        f"Motorcycle bad-1px: osn {scene['osn']['bad1']:.4g} %, SGBM {scene['sgbm']['bad1']:.4g} %"
 
 
 @pytest.mark.paper
 @needs_shared
 def test_paper_middlebury_osn_beats_sgbm_on_every_shared_scene(cpu_default):
     metrics = cpu_default("middlebury", data=str(SHARED_DATA / "middlebury"))
-    worse = {name: (s["osn"]["bad1"], s["sgbm"]["bad1"]) for name, s in metrics["scenes"].items()
-             if not s["osn"]["bad1"] < s["sgbm"]["bad1"]}
-    assert not worse, worse
+    worse = {name: f"osn {s['osn']['bad1']:.4g} %, SGBM {s['sgbm']['bad1']:.4g} %"
+             for name, s in metrics["scenes"].items() if not s["osn"]["bad1"] < s["sgbm"]["bad1"]}
+    assert not worse, f"bad-1px not below SGBM's on {len(worse)} of {len(metrics['scenes'])}: {worse}"
 
 
 @pytest.mark.paper
 def test_paper_random_dot_osn_beats_sgbm(cpu_default):
     metrics = cpu_default("random_dot")
-    assert metrics["osn"]["bad1_noc"] < metrics["sgbm"]["bad1_noc"], metrics["osn"]
+    assert metrics["osn"]["bad1_noc"] < metrics["sgbm"]["bad1_noc"], \
+        f"bad-1px non-occluded: osn {metrics['osn']['bad1_noc']:.4g} %, SGBM {metrics['sgbm']['bad1_noc']:.4g} %"
 
 
 @pytest.mark.paper
 def test_paper_season_curve_rises_at_each_change_and_falls_back(cpu_default):
     metrics = cpu_default("synthia")
     for change in metrics["changes"]["osn"]:
-        assert change["after"] > change["before"] and change["end"] < change["after"], change
+        assert change["after"] > change["before"] and change["end"] < change["after"], \
+            (f"osn's mean error at {change['condition']} (frame {change['frame']}, {change['window']}-frame windows): "
+             f"before {change['before']:.4g}, after {change['after']:.4g}, at its end {change['end']:.4g} px")
 
 
 @pytest.mark.paper
@@ -392,7 +400,8 @@ def test_paper_ablation_backprop_and_lstm_help_osn(cpu_default):
 def test_paper_sceneflow_stand_in_learns(cpu_default):
     metrics = cpu_default("sceneflow")
     for m in LEARNERS:
-        assert metrics[m]["photo"] < metrics["first"][m]["photo"], m
+        assert metrics[m]["photo"] < metrics["first"][m]["photo"], \
+            f"{m}: photometric error {metrics['first'][m]['photo']:.4g} at first, {metrics[m]['photo']:.4g} at the end"
 
 
 @pytest.mark.paper

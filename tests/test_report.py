@@ -187,6 +187,30 @@ def test_speed_files_of_the_generic_shape_get_a_section_each(run, tmp_path):
     assert build("--from", str(out), "--to", str(to), "--speed", str(tmp_path / "bad.json")) == 2
 
 
+def test_the_paper_tiers_junit_xml_in_the_folder_gets_a_row_per_test(run, tmp_path):
+    _, out, to = run
+    assert "pytest -m paper" not in to.read_text()
+    folder = tmp_path / "out"
+    shutil.copytree(out, folder)
+    (folder / report.TESTS).write_text(
+        '<testsuites><testsuite name="pytest" tests="3">'
+        '<testcase classname="tests.test_notebooks" name="test_paper_prime_converges" time="0.1"/>'
+        '<testcase classname="tests.test_notebooks" name="test_paper_random_dot_osn_beats_sgbm" time="0.1">'
+        '<failure message="AssertionError: 46.25 &gt; 14.8&#10;assert False">traceback</failure></testcase>'
+        '<testcase classname="tests.test_notebooks" name="test_paper_sceneflow" time="0">'
+        '<skipped message="../shared/data is absent" type="pytest.skip"/></testcase>'
+        '</testsuite></testsuites>')
+    again = tmp_path / "results.md"
+    assert build("--from", str(folder), "--to", str(again)) == 1
+    section = again.read_text().split("\n## `pytest -m paper` on these runs\n")[1]
+    assert tables("**t**\n" + section)["t"] == [
+        ["test", "outcome", "message"], ["`test_paper_prime_converges`", "passed", ""],
+        ["`test_paper_random_dot_osn_beats_sgbm`", "**failed**", "`AssertionError: 46.25 > 14.8`"],
+        ["`test_paper_sceneflow`", "skipped", "`../shared/data is absent`"]]
+    (folder / report.TESTS).write_text("<testsuites>")
+    assert build("--from", str(folder), "--to", str(again)) == 2
+
+
 def test_without_papermill_it_names_the_extra_to_install(monkeypatch, tmp_path, capsys):
     monkeypatch.setitem(sys.modules, "papermill", None)                         # import papermill: ImportError
     assert build("--notebooks", "prime", "--out", str(tmp_path / "out"), "--to", str(tmp_path / "r.md")) == 2
