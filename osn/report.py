@@ -493,5 +493,6 @@ def tests_section(path: Path) -> str:
             f"--junitxml {path}` (tests/test_notebooks.py: the bars osn's defaults are held to, checked on the runs "
             f"above; a failure is a result, not hidden).\n\n" + markdown(rows, ["test", "outcome", "message"]))
 
+
 if __name__ == "__main__":
     sys.exit(main(parser().parse_args()))

@@ -327,8 +327,9 @@ def cpu_default(tmp_path_factory):
         if key not in runs:
             folder = Path(earlier or ".") / "-".join([name, *(Path(v).name for v in parameters.values())])
             if earlier and not (folder / "metrics.json").is_file():
-                pytest.skip(f"OSN_RUNS={earlier} has no run of {name}{' with ' if parameters else ''}"
-                            f"{', '.join(f'{k}={os.path.relpath(v)}' for k, v in parameters.items())}: no {folder}/metrics.json")
+                given = ", ".join(f"{k}={os.path.relpath(v)}" for k, v in parameters.items())
+                pytest.skip(f"OSN_RUNS={earlier} has no run of {name}{' with ' + given if given else ''}: "
+                            f"no {folder}/metrics.json")
             runs[key] = (json.loads((folder / "metrics.json").read_text()) if earlier else
                          execute(name, tmp_path_factory.mktemp(name) / name, **parameters))
         return runs[key]
