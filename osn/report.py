@@ -484,7 +484,7 @@ def tests_section(path: Path) -> str:
         raise UsageError(f"{path}: unreadable ({one_line(e)})") from None
     rows = []
     for case in cases:
-        problem = next((c for c in case if c.tag in ("failure", "error", "skipped")), None)
+        problem = next((c for c in case if c.tag in OUTCOMES), None)
         lines = [] if problem is None else (problem.get("message") or problem.text or "").strip().splitlines()
         rows.append({"test": code(case.get("name")),
                      "outcome": "passed" if problem is None else OUTCOMES[problem.tag],

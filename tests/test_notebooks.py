@@ -325,13 +325,15 @@ def cpu_default(tmp_path_factory):
     def run(name: str, **parameters) -> dict:
         key = (name, *sorted(parameters.items()))
         if key not in runs:
-            folder = Path(earlier or ".") / "-".join([name, *(Path(v).name for v in parameters.values())])
-            if earlier and not (folder / "metrics.json").is_file():
-                given = ", ".join(f"{k}={os.path.relpath(v)}" for k, v in parameters.items())
-                pytest.skip(f"OSN_RUNS={earlier} has no run of {name}{' with ' + given if given else ''}: "
-                            f"no {folder}/metrics.json")
-            runs[key] = (json.loads((folder / "metrics.json").read_text()) if earlier else
-                         execute(name, tmp_path_factory.mktemp(name) / name, **parameters))
+            if earlier:
+                saved = Path(earlier) / "-".join([name, *(Path(v).name for v in parameters.values())]) / "metrics.json"
+                if not saved.is_file():
+                    given = ", ".join(f"{k}={os.path.relpath(v)}" for k, v in parameters.items())
+                    pytest.skip(f"OSN_RUNS={earlier} has no run of {name}{' with ' + given if given else ''}: "
+                                f"no {saved}")
+                runs[key] = json.loads(saved.read_text())
+            else:
+                runs[key] = execute(name, tmp_path_factory.mktemp(name) / name, **parameters)
         return runs[key]
     return run
 
