@@ -14,6 +14,9 @@
   as a --frames video (§5.4's protocol, osn.experiments.scene_config: the scene's aspect ratio at --height and its
   disparity range); osn's row is the mean over the last 10 % of the repeats, at the ground truth's size.
 SGBM (osn.baselines.sgbm at the network's input size) is scored on the same frames the same way.
+With --seeds N, osn runs from N random initializations (seed, seed + 1, ...): a row per scene and seed, and a table
+against SGBM: per scene osn's mean over the seeds and their spread, SGBM's, the gap, whether osn is ahead, and the
+count and mean gap over the scenes (bad-1px on the scenes with ground truth, D1 on KITTI's pseudo ground truth).
 With --maps DIR, one figure per scene (DIR/<scene>.png): the last frame osn saw, its map and SGBM's (and the
 ground truth or the pseudo ground truth); drawn from the datasets, so not for publishing.
 The tables go to stdout (Markdown) and, with --json, to a file: {"title", "machine", "config", "tables":
@@ -48,7 +51,7 @@ from osn.online import Session
 ROOT = Path(__file__).resolve().parents[1]
 KITTI_MAX_DISP = 192          # px at KITTI's full width: the usual search range on KITTI (nearer than ~2 m: none)
 METRICS = {"photo": "photo", "EPE": "epe", "bad-1 %": "bad1", "bad-3 %": "bad3", "D1 %": "d1"}
-COLUMNS = ["scene", "kind", "size", "frames", "ground truth"] + [f"{m} {k}" for m in ("osn", "sgbm")
+COLUMNS = ["scene", "kind", "seed", "size", "frames", "ground truth"] + [f"{m} {k}" for m in ("osn", "sgbm")
                                                                   for k in METRICS] + ["osn s/frame"]
 
 
@@ -86,7 +89,8 @@ def summary(run, *, last: int | None) -> dict:
 
 def row(scene: str, kind: str, cfg: Config, frames: int, truth: str, osn_run, sgbm_run, *, last=None) -> dict:
     mine, theirs = summary(osn_run, last=last), summary(sgbm_run, last=len(sgbm_run.rows))
-    return {"scene": scene, "kind": kind, "size": f"{cfg.height}x{cfg.width}", "frames": frames, "ground truth": truth,
+    return {"scene": scene, "kind": kind, "seed": cfg.seed, "size": f"{cfg.height}x{cfg.width}", "frames": frames,
+            "ground truth": truth,
             **{f"osn {k}": v for k, v in mine.items()}, **{f"sgbm {k}": v for k, v in theirs.items()},
             "osn s/frame": osn_run.mean("seconds")}
 
@@ -112,9 +116,9 @@ def draw(maps: Path | None, name: str, frame, osn_disp, sgbm_disp, truth: str) -
     plt.close(fig)
 
 
-def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted,
+def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted, seeds: int = 1,
           maps: Path | None = None) -> tuple[list[dict], list[dict]]:
-    """Rows for each KITTI drive under path, and one row per frame and pass."""
+    """Rows for each KITTI drive under path and seed, and one row per frame, pass and seed."""
     rows, frame_rows = [], []
     for name, seq in kitti_sequences(path):
         if not wanted(f"kitti:{name}"):
@@ -130,46 +134,76 @@ def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted,
             return dataclasses.replace(frame, disp=truth[k][0], valid=truth[k][1], focal=None, baseline=None)
 
         video = FrameSequence(passes * n, load)
-        osn_run = run_osn(Session.create(cfg), video, desc=f"{name} osn")
         last = played(passes * n - 1, n)
         sgbm_run = run_sgbm(cfg, video.head(n), keep=(last,), desc=f"{name} sgbm")
-        draw(maps, name, video[passes * n - 1], osn_run.disps[passes * n - 1], sgbm_run.disps[last],
-             "SGBM pseudo ground truth")
-        density = 100 * sum(float(valid.mean()) for _, valid in truth.values()) / n
-        rows.append(row(name, "kitti raw", cfg, passes * n, f"SGBM pseudo, {density:.0f} % of px", osn_run,
-                        sgbm_run, last=n))
-        for i, r in enumerate(osn_run.rows):
-            frame_rows.append({"scene": name, "pass": i // n + 1, "frame": r["name"], "osn loss": r["loss"],
-                               **{f"osn {k}": r.get(key) for k, key in METRICS.items()},
-                               **{f"sgbm {k}": sgbm_run.rows[played(i, n)].get(key) for k, key in METRICS.items()}})
+        for c in seeded(cfg, seeds):
+            osn_run = run_osn(Session.create(c), video, desc=f"{name} osn seed {c.seed}")
+            draw(maps, f"{name}_seed{c.seed}", video[passes * n - 1], osn_run.disps[passes * n - 1],
+                 sgbm_run.disps[last], "SGBM pseudo ground truth")
+            density = 100 * sum(float(valid.mean()) for _, valid in truth.values()) / n
+            rows.append(row(name, "kitti raw", c, passes * n, f"SGBM pseudo, {density:.0f} % of px", osn_run,
+                            sgbm_run, last=n))
+            for i, r in enumerate(osn_run.rows):
+                frame_rows.append({"scene": name, "seed": c.seed, "pass": i // n + 1, "frame": r["name"],
+                                   "osn loss": r["loss"], **{f"osn {k}": r.get(key) for k, key in METRICS.items()},
+                                   **{f"sgbm {k}": sgbm_run.rows[played(i, n)].get(key)
+                                      for k, key in METRICS.items()}})
     return rows, frame_rows
 
 
+def seeded(cfg: Config, seeds: int) -> list[Config]:
+    """cfg at each of `seeds` random initializations: its seed, seed + 1, ..."""
+    return [cfg.replace(seed=cfg.seed + k) for k in range(seeds)]
+
+
 def per_pass(frame_rows: list[dict]) -> list[dict]:
-    """Each scene's passes: the mean of every metric over the pass's frames, and the spread (sd) of osn's D1."""
-    rows = []
-    for scene, number in dict.fromkeys((r["scene"], r["pass"]) for r in frame_rows):
-        group = [r for r in frame_rows if (r["scene"], r["pass"]) == (scene, number)]
+    """Each scene's passes (per seed): the mean of every metric over the pass's frames, and the spread (sd) of osn's
+    D1."""
+    rows, keys = [], ("scene", "seed", "pass")
+    for scene, seed, number in dict.fromkeys(tuple(r[k] for k in keys) for r in frame_rows):
+        group = [r for r in frame_rows if (r["scene"], r["seed"], r["pass"]) == (scene, seed, number)]
         values = {k: np.array([np.nan if r[k] is None else r[k] for r in group], float) for k in group[0]
-                  if k not in ("scene", "pass", "frame")}
-        rows.append({"scene": scene, "pass": number, "frames": len(group),
+                  if k not in keys + ("frame",)}
+        rows.append({"scene": scene, "seed": seed, "pass": number, "frames": len(group),
                      **{k: float(np.nanmean(v)) for k, v in values.items()},
                      "osn D1 % sd": float(np.nanstd(values["osn D1 %"]))})
     return rows
 
 
-def repeated(kind: str, pairs, cfg: Config, frames: int, wanted, maps: Path | None = None) -> list[dict]:
-    """§5.4: each pair repeated as a video, osn's last 10 % against SGBM on the pair."""
+def repeated(kind: str, pairs, cfg: Config, frames: int, wanted, seeds: int = 1,
+             maps: Path | None = None) -> list[dict]:
+    """§5.4: each pair repeated as a video, osn's last 10 % (per seed) against SGBM on the pair."""
     rows = []
     for pair in pairs:
         if pair.disp is None or not wanted(f"{kind}:{pair.name}"):
             continue
-        c = scene_config(cfg, pair)
-        osn_run = run_osn(Session.create(c), repeat(pair, frames), desc=f"{pair.name} osn")
-        sgbm_run = run_sgbm(c, [pair], desc=f"{pair.name} sgbm")
-        draw(maps, pair.name, pair, osn_run.disps[frames - 1], sgbm_run.disps[0], "ground truth")
-        rows.append(row(pair.name, kind, c, frames, "dense", osn_run, sgbm_run))
+        sgbm_run = run_sgbm(scene_config(cfg, pair), [pair], desc=f"{pair.name} sgbm")
+        for c in seeded(scene_config(cfg, pair), seeds):
+            osn_run = run_osn(Session.create(c), repeat(pair, frames), desc=f"{pair.name} osn seed {c.seed}")
+            draw(maps, f"{pair.name}_seed{c.seed}", pair, osn_run.disps[frames - 1], sgbm_run.disps[0],
+                 "ground truth")
+            rows.append(row(pair.name, kind, c, frames, "dense", osn_run, sgbm_run))
     return rows
+
+
+def versus(rows: list[dict]) -> list[dict]:
+    """Per scene, osn against SGBM on the scene's measure (bad-1px; D1 on KITTI's pseudo ground truth): osn's mean
+    over the seeds and their spread (sd), SGBM's, the gap (osn - SGBM: negative is osn ahead); then the count of
+    scenes where osn is ahead and the mean gap."""
+    out = []
+    for scene in dict.fromkeys(r["scene"] for r in rows):
+        group = [r for r in rows if r["scene"] == scene]
+        measure = "D1 %" if group[0]["kind"] == "kitti raw" else "bad-1 %"
+        mine = np.array([r[f"osn {measure}"] for r in group], float)
+        theirs = float(group[0][f"sgbm {measure}"])
+        out.append({"scene": scene, "measure": measure, "seeds": len(group), "osn": float(mine.mean()),
+                    "osn sd": float(mine.std()), "sgbm": theirs, "gap": float(mine.mean()) - theirs,
+                    "osn ahead": bool(mine.mean() < theirs)})
+    if out:
+        out.append({"scene": "all", "measure": "", "seeds": None, "osn": None, "osn sd": None, "sgbm": None,
+                    "gap": float(np.mean([r["gap"] for r in out])),
+                    "osn ahead": f"{sum(r['osn ahead'] for r in out)} of {len(out)}"})
+    return out
 
 
 def machine(cfg: Config) -> dict:
@@ -188,6 +222,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--frames", type=int, default=100, help="repeats of each Middlebury and SceneFlow pair")
     p.add_argument("--height", type=int, help="network input height (default: the preset's); width: the preset's "
                    "aspect on KITTI, each pair's own on the others")
+    p.add_argument("--seeds", type=int, default=1, help="osn's random initializations per scene (seed, seed + 1, "
+                   "...; the first: the preset's or --set seed=K)")
     p.add_argument("--passes", type=int, default=1, help="plays of each KITTI drive (forward, backward, ...)")
     p.add_argument("--kitti-frames", type=int, help="the first N frames of each KITTI drive (default: all)")
     p.add_argument("--scenes", default="", help="comma-separated substrings of kind:name (e.g. tsukuba,kitti); "
@@ -206,26 +242,27 @@ def main(argv: list[str] | None = None) -> dict:
     rows, frame_rows = [], []
     if (args.data / "kitti_raw").is_dir():
         rows, frame_rows = kitti(args.data / "kitti_raw", cfg, passes=args.passes, most=args.kitti_frames,
-                                 wanted=wanted, maps=args.maps)
+                                 wanted=wanted, seeds=args.seeds, maps=args.maps)
     for kind, folder, reader in (("middlebury", "middlebury", middlebury), ("sceneflow", "sceneflow", sceneflow)):
         if (args.data / folder).is_dir():
-            rows += repeated(kind, reader(args.data / folder), cfg, args.frames, wanted, args.maps)
+            rows += repeated(kind, reader(args.data / folder), cfg, args.frames, wanted, args.seeds, args.maps)
     title = (f"osn ({args.preset} preset{', ' if changes else ''}{', '.join(args.set)}) on the real scenes of "
              f"{args.data}{f' matching {args.scenes}' if args.scenes else ''}: {args.frames} repeats per pair, "
-             f"KITTI {args.passes} pass(es)")
-    passes = per_pass(frame_rows)
+             f"KITTI {args.passes} pass(es), {args.seeds} seed(s)")
+    passes, against = per_pass(frame_rows), versus(rows)
     command = shlex.join(["python", "benchmarks/real_scenes.py", *(sys.argv[1:] if argv is None else argv)])
     result = {"title": title, "command": command, "machine": machine(cfg),
               "config": {"preset": args.preset, "set": changes, "fields": dataclasses.asdict(cfg)},
-              "protocol": {"frames": args.frames, "passes": args.passes, "kitti_frames": args.kitti_frames,
-                           "height": cfg.height, "scenes": args.scenes, "kitti_pseudo_max_disp": KITTI_MAX_DISP,
+              "protocol": {"frames": args.frames, "seeds": args.seeds, "passes": args.passes,
+                           "kitti_frames": args.kitti_frames, "height": cfg.height, "scenes": args.scenes, "kitti_pseudo_max_disp": KITTI_MAX_DISP,
                            "seconds": time.perf_counter() - start},
-              "tables": {"real_scenes": {"columns": COLUMNS, "rows": rows},
+              "tables": {"real_scenes": {"columns": COLUMNS, "rows": rows}, "versus_sgbm": table_record(against),
                          "kitti_passes": table_record(passes)},
               "kitti_frames": table_record(frame_rows)}
     print(f"{title}\n{result['machine']['date']}, torch {torch.__version__}, {cfg.device}, "
           f"{torch.get_num_threads()} threads, {result['protocol']['seconds']:.0f} s\n")
     print(markdown(rows, COLUMNS), end="")
+    print(f"\nosn against SGBM:\n\n{markdown(against)}", end="")
     if passes:
         print(f"\nKITTI, each pass:\n\n{markdown(passes)}", end="")
     if args.json:

@@ -479,9 +479,11 @@ def tests_section(path: Path) -> str:
     """The slow tier's bars checked on this folder's runs: a row per test case of the JUnit XML, its outcome and
     the first line of its message."""
     try:
-        cases = list(ElementTree.parse(path).iter("testcase"))
+        tree = ElementTree.parse(path)
     except (OSError, ElementTree.ParseError) as e:
         raise UsageError(f"{path}: unreadable ({one_line(e)})") from None
+    cases, suite = list(tree.iter("testcase")), next(tree.iter("testsuite"), None)
+    when = suite.get("timestamp") if suite is not None else None
     rows = []
     for case in cases:
         problem = next((c for c in case if c.tag in OUTCOMES), None)
@@ -490,8 +492,9 @@ def tests_section(path: Path) -> str:
                      "outcome": "passed" if problem is None else OUTCOMES[problem.tag],
                      "message": code(lines[0][:200]) if lines else ""})
     return (f"## `pytest -m paper` on these runs\n\n`OSN_RUNS={path.parent} python -m pytest -m paper "
-            f"--junitxml {path}` (tests/test_notebooks.py: the bars osn's defaults are held to, checked on the runs "
-            f"above; a failure is a result, not hidden).\n\n" + markdown(rows, ["test", "outcome", "message"]))
+            f"--junitxml {path}`{f', run at {when}' if when else ''} (tests/test_notebooks.py: the bars osn's "
+            f"defaults are held to, checked on the runs above; a failure is a result, not hidden).\n\n"
+            + markdown(rows, ["test", "outcome", "message"]))
 
 
 if __name__ == "__main__":

@@ -95,8 +95,8 @@ def test_adapt_modes_prints_error_and_speed_per_mode():
 def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
     out = tmp_path / "real.json"
     proc = run("real_scenes.py", "--data", str(shared_data), "--height", "32", "--frames", "2", "--kitti-frames",
-               "2", "--passes", "2", "--scenes", "tsukuba,kitti,dmb", "--threads", "1", "--json", str(out),
-               "--maps", str(tmp_path / "maps"))
+               "2", "--passes", "2", "--seeds", "2", "--scenes", "tsukuba,kitti,dmb", "--threads", "1", "--json",
+               str(out), "--maps", str(tmp_path / "maps"))
     result = json.loads(out.read_text())
     table = result["tables"]["real_scenes"]
     assert set(result) >= {"title", "machine", "config"} and result["config"]["fields"]["height"] == 32
@@ -107,10 +107,20 @@ def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
     for r in table["rows"]:
         assert list(r) == table["columns"] and r["size"].startswith("32x"), r
         assert all(0 <= r[f"{m} {k}"] < math.inf for m in ("osn", "sgbm") for k in ("photo", "EPE", "bad-1 %")), r
-    assert sorted(p.stem for p in (tmp_path / "maps").glob("*.png")) == sorted(r["scene"] for r in table["rows"])
-    frames = result["kitti_frames"]["rows"]
+    assert [r["seed"] for r in table["rows"]] == [0, 1] * (len(table["rows"]) // 2)     # each scene at two seeds
+    assert sorted(p.stem for p in (tmp_path / "maps").glob("*.png")) == sorted(f"{r['scene']}_seed{r['seed']}"
+                                                                            for r in table["rows"])
+    against = result["tables"]["versus_sgbm"]["rows"]           # per scene: the seeds' mean against SGBM
+    for v in against[:-1]:
+        group = [r for r in table["rows"] if r["scene"] == v["scene"]]
+        mine = [r[f"osn {v['measure']}"] for r in group]
+        assert v["seeds"] == 2 and v["osn"] == pytest.approx(sum(mine) / 2)
+        assert v["gap"] == pytest.approx(v["osn"] - group[0][f"sgbm {v['measure']}"])
+        assert v["osn ahead"] == (v["gap"] < 0)
+    assert against[-1]["scene"] == "all" and against[-1]["osn ahead"].endswith(f"of {len(against) - 1}")
+    frames = [f for f in result["kitti_frames"]["rows"] if f["seed"] == 0]
     assert [(f["pass"], f["frame"][-2:]) for f in frames] == [(1, "00"), (1, "01"), (2, "01"), (2, "00")][:len(frames)]
-    passes = result["tables"]["kitti_passes"]["rows"]      # each pass's means over its frames
+    passes = [p for p in result["tables"]["kitti_passes"]["rows"] if p["seed"] == 0]  # each pass's means
     assert [(p["pass"], p["frames"]) for p in passes] == [(1, 2), (2, 2)][:len(frames) // 2]
     for p in passes:
         d1 = [f["osn D1 %"] for f in frames if f["pass"] == p["pass"]]

@@ -193,7 +193,7 @@ def test_the_paper_tiers_junit_xml_in_the_folder_gets_a_row_per_test(run, tmp_pa
     folder = tmp_path / "out"
     shutil.copytree(out, folder)
     (folder / report.TESTS).write_text(
-        '<testsuites><testsuite name="pytest" tests="3">'
+        '<testsuites><testsuite name="pytest" tests="3" timestamp="2026-12-18T05:10:11.123456+00:00">'
         '<testcase classname="tests.test_notebooks" name="test_paper_prime_converges" time="0.1"/>'
         '<testcase classname="tests.test_notebooks" name="test_paper_random_dot_osn_beats_sgbm" time="0.1">'
         '<failure message="AssertionError: 46.25 &gt; 14.8&#10;assert False">traceback</failure></testcase>'
@@ -203,6 +203,7 @@ def test_the_paper_tiers_junit_xml_in_the_folder_gets_a_row_per_test(run, tmp_pa
     again = tmp_path / "results.md"
     assert build("--from", str(folder), "--to", str(again)) == 1
     section = again.read_text().split("\n## `pytest -m paper` on these runs\n")[1]
+    assert "`, run at 2026-12-18T05:10:11.123456+00:00 (" in section.splitlines()[1]     # pytest's own time stamp
     assert tables("**t**\n" + section)["t"] == [
         ["test", "outcome", "message"], ["`test_paper_prime_converges`", "passed", ""],
         ["`test_paper_random_dot_osn_beats_sgbm`", "**failed**", "`AssertionError: 46.25 > 14.8`"],
