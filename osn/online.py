@@ -21,6 +21,7 @@ from .data.frame import resize_image
 from .loss import LossWeights, self_supervised_loss
 from .metrics import frame_metrics, to_resolution
 from .network import OpenStereoNet
+from .occlusion import fill_holes, left_right_check
 
 
 @dataclass
@@ -181,6 +182,8 @@ def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
             reward_block(session, value, block, names)
             status = f"{status} {block}" if status == "updated" else status
         disp, disp_right = (out[k][0, 0].detach().cpu().numpy() for k in ("disp_left", "disp_right"))
+        if cfg.fill_occlusions:      # the map only: the loss and the learning are the same
+            disp = fill_holes(disp, left_right_check(disp, disp_right))
         disp, disp_right = to_resolution(disp, (h0, w0)), to_resolution(disp_right, (h0, w0))
         session.frames_seen += 1
         yield FrameResult(index, frame.name, value, parts, frame_metrics(disp, frame), time.perf_counter() - start,

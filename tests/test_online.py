@@ -224,3 +224,21 @@ def test_the_matching_prior_fades_out_over_startup_frames_and_never_with_0():
     assert fading == [True, True, True, False, False]
     kept = [("prior" in r.parts) for r in run_online(Session.create(CFG.replace(startup_frames=0)), video(5))]
     assert all(kept)
+
+
+def test_filling_occlusions_changes_the_map_only_where_the_left_right_check_fails():
+    """fill_occlusions is the map's post-processing: the same losses frame by frame; the filled map is the plain
+    one where its left and right maps agree, and elsewhere a value of an agreeing pixel of its row."""
+    from osn.occlusion import left_right_check
+    from osn.online import network_max_disp
+    plain = list(run_online(Session.create(CFG.replace(fill_occlusions=False)), video(6)))
+    filled = list(run_online(Session.create(CFG), video(6)))                           # the default fills
+    assert [r.loss for r in plain] == [r.loss for r in filled]
+    assert network_max_disp(CFG, 64) == 16                       # the frames are the network's size: no resize
+    for a, b in zip(plain, filled):
+        agree = left_right_check(a.disp, a.disp_right)
+        assert np.array_equal(b.disp[agree], a.disp[agree]) and np.array_equal(b.disp_right, a.disp_right)
+        for y, x in zip(*np.nonzero(~agree & agree.any(1, keepdims=True))):
+            assert b.disp[y, x] in a.disp[y][agree[y]]
+    a, b = plain[-1], filled[-1]
+    assert not left_right_check(a.disp, a.disp_right).all() and not np.array_equal(a.disp, b.disp)
