@@ -135,12 +135,12 @@ def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted, see
 
         video = FrameSequence(passes * n, load)
         last = played(passes * n - 1, n)
-        sgbm_run = run_sgbm(cfg, video.head(n), keep=(last,), desc=f"{name} sgbm")
+        sgbm_run = run_sgbm(cfg, video.head(n), keep=(last,), desc=f"{name} sgbm")       # loads every frame
+        density = 100 * sum(float(valid.mean()) for _, valid in truth.values()) / n
         for c in seeded(cfg, seeds):
             osn_run = run_osn(Session.create(c), video, desc=f"{name} osn seed {c.seed}")
             draw(maps, f"{name}_seed{c.seed}", video[passes * n - 1], osn_run.disps[passes * n - 1],
                  sgbm_run.disps[last], "SGBM pseudo ground truth")
-            density = 100 * sum(float(valid.mean()) for _, valid in truth.values()) / n
             rows.append(row(name, "kitti raw", c, passes * n, f"SGBM pseudo, {density:.0f} % of px", osn_run,
                             sgbm_run, last=n))
             for i, r in enumerate(osn_run.rows):
@@ -161,7 +161,7 @@ def per_pass(frame_rows: list[dict]) -> list[dict]:
     D1."""
     rows, keys = [], ("scene", "seed", "pass")
     for scene, seed, number in dict.fromkeys(tuple(r[k] for k in keys) for r in frame_rows):
-        group = [r for r in frame_rows if (r["scene"], r["seed"], r["pass"]) == (scene, seed, number)]
+        group = [r for r in frame_rows if tuple(r[k] for k in keys) == (scene, seed, number)]
         values = {k: np.array([np.nan if r[k] is None else r[k] for r in group], float) for k in group[0]
                   if k not in keys + ("frame",)}
         rows.append({"scene": scene, "seed": seed, "pass": number, "frames": len(group),
@@ -177,8 +177,9 @@ def repeated(kind: str, pairs, cfg: Config, frames: int, wanted, seeds: int = 1,
     for pair in pairs:
         if pair.disp is None or not wanted(f"{kind}:{pair.name}"):
             continue
-        sgbm_run = run_sgbm(scene_config(cfg, pair), [pair], desc=f"{pair.name} sgbm")
-        for c in seeded(scene_config(cfg, pair), seeds):
+        scene = scene_config(cfg, pair)
+        sgbm_run = run_sgbm(scene, [pair], desc=f"{pair.name} sgbm")
+        for c in seeded(scene, seeds):
             osn_run = run_osn(Session.create(c), repeat(pair, frames), desc=f"{pair.name} osn seed {c.seed}")
             draw(maps, f"{pair.name}_seed{c.seed}", pair, osn_run.disps[frames - 1], sgbm_run.disps[0],
                  "ground truth")
@@ -254,7 +255,8 @@ def main(argv: list[str] | None = None) -> dict:
     result = {"title": title, "command": command, "machine": machine(cfg),
               "config": {"preset": args.preset, "set": changes, "fields": dataclasses.asdict(cfg)},
               "protocol": {"frames": args.frames, "seeds": args.seeds, "passes": args.passes,
-                           "kitti_frames": args.kitti_frames, "height": cfg.height, "scenes": args.scenes, "kitti_pseudo_max_disp": KITTI_MAX_DISP,
+                           "kitti_frames": args.kitti_frames, "height": cfg.height, "scenes": args.scenes,
+                           "kitti_pseudo_max_disp": KITTI_MAX_DISP,
                            "seconds": time.perf_counter() - start},
               "tables": {"real_scenes": {"columns": COLUMNS, "rows": rows}, "versus_sgbm": table_record(against),
                          "kitti_passes": table_record(passes)},
