@@ -482,10 +482,9 @@ def tests_section(path: Path) -> str:
         tree = ElementTree.parse(path)
     except (OSError, ElementTree.ParseError) as e:
         raise UsageError(f"{path}: unreadable ({one_line(e)})") from None
-    cases, suite = list(tree.iter("testcase")), next(tree.iter("testsuite"), None)
-    when = suite.get("timestamp") if suite is not None else None
+    when = next((suite.get("timestamp") for suite in tree.iter("testsuite")), None)
     rows = []
-    for case in cases:
+    for case in tree.iter("testcase"):
         problem = next((c for c in case if c.tag in OUTCOMES), None)
         lines = [] if problem is None else (problem.get("message") or problem.text or "").strip().splitlines()
         rows.append({"test": code(case.get("name")),

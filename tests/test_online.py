@@ -230,11 +230,10 @@ def test_filling_occlusions_changes_the_map_only_where_the_left_right_check_fail
     """fill_occlusions is the map's post-processing: the same losses frame by frame; the filled map is the plain
     one where its left and right maps agree, and elsewhere a value of an agreeing pixel of its row."""
     from osn.occlusion import left_right_check
-    from osn.online import network_max_disp
     plain = list(run_online(Session.create(CFG.replace(fill_occlusions=False)), video(6)))
     filled = list(run_online(Session.create(CFG), video(6)))                           # the default fills
     assert [r.loss for r in plain] == [r.loss for r in filled]
-    assert network_max_disp(CFG, 64) == 16                       # the frames are the network's size: no resize
+    assert plain[0].disp.shape == (CFG.height, CFG.width)        # the frames are the network's size: no resize
     for a, b in zip(plain, filled):
         agree = left_right_check(a.disp, a.disp_right)
         assert np.array_equal(b.disp[agree], a.disp[agree]) and np.array_equal(b.disp_right, a.disp_right)
