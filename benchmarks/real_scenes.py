@@ -2,6 +2,7 @@
 
     python benchmarks/real_scenes.py --preset cpu --frames 100 --json out/real_scenes.json
     python benchmarks/real_scenes.py --preset paper --set census=0.5 --scenes tsukuba,kitti --kitti-frames 10
+    python benchmarks/real_scenes.py --merge a.json b.json --json all.json   # runs split over processes, as one
 
 - KITTI raw drives (<data>/kitti_raw): osn learns online on each drive, played once (--passes 2: forward, then
   backward). They carry no ground truth, so the scores are the photometric error (osn.experiments.
@@ -19,6 +20,8 @@ against SGBM: per scene osn's mean over the seeds and their spread, SGBM's, the 
 count and mean gap over the scenes (bad-1px on the scenes with ground truth, D1 on KITTI's pseudo ground truth).
 With --maps DIR, one figure per scene (DIR/<scene>.png): the last frame osn saw, its map and SGBM's (and the
 ground truth or the pseudo ground truth); drawn from the datasets, so not for publishing.
+With --merge, nothing runs: the --json files of runs that differ only in their scenes or seeds (a long run split
+over processes, one thread each) become one record, its tables made from all their rows.
 The tables go to stdout (Markdown) and, with --json, to a file: {"title", "machine", "config", "tables":
 {"real_scenes": {"columns", "rows"}, "kitti_passes": {...}}, "kitti_frames": {"columns", "rows"}} (the shape that
 `osn report --speed` reads; the frames stay out of its tables).
@@ -49,10 +52,15 @@ from osn.record import markdown, plain, table_record
 from osn.online import Session
 
 ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT.parent / "shared" / "data"
 KITTI_MAX_DISP = 192          # px at KITTI's full width: the usual search range on KITTI (nearer than ~2 m: none)
 METRICS = {"photo": "photo", "EPE": "epe", "bad-1 %": "bad1", "bad-3 %": "bad3", "D1 %": "d1"}
 COLUMNS = ["scene", "kind", "seed", "size", "frames", "ground truth"] + [f"{m} {k}" for m in ("osn", "sgbm")
                                                                   for k in METRICS] + ["osn s/frame"]
+
+
+class BadInput(Exception):
+    """A command line or a file this benchmark cannot use: one line on stderr, exit status 2."""
 
 
 def parse_set(items: list[str]) -> dict:
@@ -61,7 +69,7 @@ def parse_set(items: list[str]) -> dict:
     for item in items:
         name, sep, text = item.partition("=")
         if not sep or name not in hints:
-            raise SystemExit(f"--set {item!r}: expected field=value with a field of osn.config.Config")
+            raise BadInput(f"--set {item!r}: expected field=value with a field of osn.config.Config")
         kind = hints[name]
         if isinstance(kind, types.UnionType) or typing.get_origin(kind) is typing.Union:
             if text.lower() == "none":
@@ -74,7 +82,7 @@ def parse_set(items: list[str]) -> dict:
 
 def make_config(preset: str, changes: dict, height: int | None) -> Config:
     if preset not in PRESETS:
-        raise SystemExit(f"--preset {preset!r}: not one of {', '.join(PRESETS)}")
+        raise BadInput(f"--preset {preset!r}: not one of {', '.join(PRESETS)}")
     cfg = PRESETS[preset].replace(**changes)
     if height:
         cfg = cfg.replace(height=height, width=cfg.width * height / cfg.height)
@@ -217,7 +225,7 @@ def machine(cfg: Config) -> dict:
 
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--data", type=Path, default=ROOT.parent / "shared" / "data", help="the shared data folder")
+    p.add_argument("--data", type=Path, default=DATA, help="the shared data folder")
     p.add_argument("--preset", default="cpu", help=f"one of {', '.join(PRESETS)}")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="a Config field (repeatable)")
     p.add_argument("--frames", type=int, default=100, help="repeats of each Middlebury and SceneFlow pair")
@@ -232,7 +240,27 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
     p.add_argument("--json", type=Path, help="write the tables and the run's settings here")
     p.add_argument("--maps", type=Path, help="a figure per scene in this folder (not for publishing: the datasets')")
+    p.add_argument("--merge", type=Path, nargs="+", metavar="JSON", help="run nothing: one record, with --json, "
+                   "from the --json files of runs of one protocol split over processes (by --scenes, or by seed "
+                   "with --set seed=K): their rows together, the table against SGBM and the passes made again")
     args = p.parse_args(argv)
+    command = shlex.join(["python", "benchmarks/real_scenes.py", *(sys.argv[1:] if argv is None else argv)])
+    result = merge(args.merge) if args.merge else run(args, command)
+    print(f"{result['title']}\n{result['machine']['date']}, torch {result['machine']['torch']}, "
+          f"{result['machine']['device']}, {result['machine']['threads']} threads, "
+          f"{result['protocol']['seconds']:.0f} s\n")
+    print(markdown(result["tables"]["real_scenes"]["rows"], COLUMNS), end="")
+    print(f"\nosn against SGBM:\n\n{markdown(result['tables']['versus_sgbm']['rows'])}", end="")
+    if passes := result["tables"]["kitti_passes"]["rows"]:
+        print(f"\nKITTI, each pass:\n\n{markdown(passes)}", end="")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(plain(result), indent=2) + "\n")
+    return result
+
+
+def run(args, command: str) -> dict:
+    """The record of one run: every scene wanted, at the configuration of args."""
     if args.threads:
         torch.set_num_threads(args.threads)
     changes = parse_set(args.set)
@@ -247,31 +275,68 @@ def main(argv: list[str] | None = None) -> dict:
     for kind, folder, reader in (("middlebury", "middlebury", middlebury), ("sceneflow", "sceneflow", sceneflow)):
         if (args.data / folder).is_dir():
             rows += repeated(kind, reader(args.data / folder), cfg, args.frames, wanted, args.seeds, args.maps)
-    title = (f"osn ({args.preset} preset{', ' if changes else ''}{', '.join(args.set)}) on the real scenes of "
-             f"{args.data}{f' matching {args.scenes}' if args.scenes else ''}: {args.frames} repeats per pair, "
-             f"KITTI {args.passes} pass(es), {args.seeds} seed(s)")
-    passes, against = per_pass(frame_rows), versus(rows)
-    command = shlex.join(["python", "benchmarks/real_scenes.py", *(sys.argv[1:] if argv is None else argv)])
-    result = {"title": title, "command": command, "machine": machine(cfg),
-              "config": {"preset": args.preset, "set": changes, "fields": dataclasses.asdict(cfg)},
-              "protocol": {"frames": args.frames, "seeds": args.seeds, "passes": args.passes,
-                           "kitti_frames": args.kitti_frames, "height": cfg.height, "scenes": args.scenes,
-                           "kitti_pseudo_max_disp": KITTI_MAX_DISP,
-                           "seconds": time.perf_counter() - start},
-              "tables": {"real_scenes": {"columns": COLUMNS, "rows": rows}, "versus_sgbm": table_record(against),
-                         "kitti_passes": table_record(passes)},
-              "kitti_frames": table_record(frame_rows)}
-    print(f"{title}\n{result['machine']['date']}, torch {torch.__version__}, {cfg.device}, "
-          f"{torch.get_num_threads()} threads, {result['protocol']['seconds']:.0f} s\n")
-    print(markdown(rows, COLUMNS), end="")
-    print(f"\nosn against SGBM:\n\n{markdown(against)}", end="")
-    if passes:
-        print(f"\nKITTI, each pass:\n\n{markdown(passes)}", end="")
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(plain(result), indent=2) + "\n")
-    return result
+    protocol = {"data": str(args.data), "frames": args.frames, "seeds": args.seeds, "passes": args.passes,
+                "kitti_frames": args.kitti_frames, "height": cfg.height, "scenes": args.scenes,
+                "kitti_pseudo_max_disp": KITTI_MAX_DISP, "seconds": time.perf_counter() - start}
+    config = {"preset": args.preset, "set": changes, "fields": dataclasses.asdict(cfg)}
+    return record(title(config, protocol, f"{args.seeds} seed(s)"), command, machine(cfg), config, protocol, rows,
+                  frame_rows)
 
+
+def title(config: dict, protocol: dict, seeds: str) -> str:
+    sets = "".join(f", {k}={v}" for k, v in config["set"].items())
+    scenes = f" matching {protocol['scenes']}" if protocol["scenes"] else ""
+    return (f"osn ({config['preset']} preset, {protocol['height']} high{sets}) on the real scenes of "
+            f"{protocol['data']}{scenes}: {protocol['frames']} repeats per pair, KITTI {protocol['passes']} pass(es), "
+            f"{seeds}")
+
+
+def record(title: str, command: str, where: dict, config: dict, protocol: dict, rows: list[dict],
+           frame_rows: list[dict]) -> dict:
+    return {"title": title, "command": command, "machine": where, "config": config, "protocol": protocol,
+            "tables": {"real_scenes": {"columns": COLUMNS, "rows": rows}, "versus_sgbm": table_record(versus(rows)),
+                       "kitti_passes": table_record(per_pass(frame_rows))},
+            "kitti_frames": table_record(frame_rows)}
+
+
+def merge(paths: list[Path]) -> dict:
+    """One record from several runs' --json files that differ only in their scenes and seeds (and their dates):
+    their rows in the order given, the tables against SGBM and per pass made from all of them. Stops with one line
+    on a file that is not such a record, a different protocol, configuration or machine, or a scene and seed twice."""
+    def same(r: dict) -> dict:
+        return {"preset": r["config"]["preset"],
+                "configuration": {k: v for k, v in r["config"]["fields"].items() if k != "seed"},
+                "protocol": {k: v for k, v in r["protocol"].items() if k not in ("scenes", "seeds", "seconds")},
+                "machine": {k: v for k, v in r["machine"].items() if k != "date"}}
+
+    parts = []
+    for path in paths:
+        try:
+            part = json.loads(path.read_text())
+            parts.append((path, part, same(part)))
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+            raise BadInput(f"--merge {path}: not a --json file of benchmarks/real_scenes.py ({e})") from None
+    for path, _, key in parts[1:]:
+        if differ := [k for k in key if key[k] != parts[0][2][k]]:
+            raise BadInput(f"--merge {path}: another {' and '.join(differ)} than {parts[0][0]}")
+    rows = [r for _, part, _ in parts for r in part["tables"]["real_scenes"]["rows"]]
+    frame_rows = [r for _, part, _ in parts for r in part["kitti_frames"]["rows"]]
+    if len({(r["scene"], r["seed"]) for r in rows}) < len(rows):
+        raise BadInput("--merge: a scene at the same seed is in more than one of the files")
+    first, last = parts[0][1], max((part for _, part, _ in parts), key=lambda r: r["machine"]["date"])
+    scenes = [part["protocol"]["scenes"] for _, part, _ in parts]
+    seeds = sorted({r["seed"] for r in rows})
+    protocol = {**first["protocol"], "data": first["protocol"].get("data", str(DATA)),   # older files: the default
+                "scenes": ",".join(scenes) if all(scenes) else "", "seeds": len(seeds),
+                "seconds": sum(part["protocol"]["seconds"] for _, part, _ in parts)}
+    config = {**first["config"], "set": {k: v for k, v in first["config"]["set"].items() if k != "seed"}}
+    return record(title(config, protocol, f"seed(s) {', '.join(map(str, seeds))}, {len(parts)} runs merged"),
+                  "; ".join(part["command"] for _, part, _ in parts), last["machine"], config, protocol, rows,
+                  frame_rows)
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except BadInput as e:
+        print(f"real_scenes.py: error: {e}", file=sys.stderr)
+        sys.exit(2)

@@ -125,6 +125,26 @@ def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
     for p in passes:
         d1 = [f["osn D1 %"] for f in frames if f["pass"] == p["pass"]]
         assert p["osn D1 %"] == pytest.approx(sum(d1) / 2) and p["osn D1 % sd"] == pytest.approx(abs(d1[0] - d1[1]) / 2)
+    # the record split by seed into two runs' files and merged again: the same tables; a different run is refused
+    halves = [tmp_path / "seed0.json", tmp_path / "seed1.json"]
+    for seed, half in enumerate(halves):
+        part = json.loads(out.read_text())
+        for rows in (part["tables"]["real_scenes"]["rows"], part["kitti_frames"]["rows"]):
+            rows[:] = [r for r in rows if r["seed"] == seed]
+        half.write_text(json.dumps(part))
+    run("real_scenes.py", "--merge", *map(str, halves), "--json", str(tmp_path / "merged.json"))
+    merged = json.loads((tmp_path / "merged.json").read_text())
+    assert merged["tables"]["versus_sgbm"] == result["tables"]["versus_sgbm"]
+    def passes_of(r):
+        return sorted(r["tables"]["kitti_passes"]["rows"], key=lambda p: (p["scene"], p["seed"], p["pass"]))
+    assert passes_of(merged) == passes_of(result) and merged["protocol"]["seeds"] == 2
+    other = json.loads(halves[1].read_text())
+    other["config"]["fields"]["height"] = 64
+    halves[1].write_text(json.dumps(other))
+    refused = subprocess.run([sys.executable, str(BENCHMARKS / "real_scenes.py"), "--merge", *map(str, halves)],
+                             capture_output=True, text=True, timeout=60)
+    assert refused.returncode == 2 and refused.stderr.strip().splitlines() == [
+        f"real_scenes.py: error: --merge {halves[1]}: another configuration than {halves[0]}"]
 
 
 def test_long_run_prints_memory_and_speed_at_the_start_and_the_end(tmp_path):
