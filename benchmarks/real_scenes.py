@@ -324,7 +324,7 @@ def merge(paths: list[Path]) -> dict:
     if len({(r["scene"], r["seed"]) for r in rows}) < len(rows):
         raise BadInput("--merge: a scene at the same seed is in more than one of the files")
     first, last = parts[0][1], max((part for _, part, _ in parts), key=lambda r: r["machine"]["date"])
-    scenes = [part["protocol"]["scenes"] for _, part, _ in parts]
+    scenes = list(dict.fromkeys(part["protocol"]["scenes"] for _, part, _ in parts))
     seeds = sorted({r["seed"] for r in rows})
     protocol = {**first["protocol"], "data": first["protocol"].get("data", str(DATA)),   # older files: the default
                 "scenes": ",".join(scenes) if all(scenes) else "", "seeds": len(seeds),
