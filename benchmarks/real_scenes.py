@@ -312,26 +312,26 @@ def merge(paths: list[Path]) -> dict:
     parts = []
     for path in paths:
         try:
-            part = json.loads(path.read_text())
-            parts.append((path, part, same(part)))
+            parts.append(json.loads(path.read_text()))
+            same(parts[-1])
         except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
             raise BadInput(f"--merge {path}: not a --json file of benchmarks/real_scenes.py ({e})") from None
-    for path, _, key in parts[1:]:
-        if differ := [k for k in key if key[k] != parts[0][2][k]]:
-            raise BadInput(f"--merge {path}: another {' and '.join(differ)} than {parts[0][0]}")
-    rows = [r for _, part, _ in parts for r in part["tables"]["real_scenes"]["rows"]]
-    frame_rows = [r for _, part, _ in parts for r in part["kitti_frames"]["rows"]]
+    for path, part in zip(paths[1:], parts[1:]):
+        if differ := [k for k, v in same(part).items() if v != same(parts[0])[k]]:
+            raise BadInput(f"--merge {path}: another {' and '.join(differ)} than {paths[0]}")
+    rows = [r for part in parts for r in part["tables"]["real_scenes"]["rows"]]
+    frame_rows = [r for part in parts for r in part["kitti_frames"]["rows"]]
     if len({(r["scene"], r["seed"]) for r in rows}) < len(rows):
         raise BadInput("--merge: a scene at the same seed is in more than one of the files")
-    first, last = parts[0][1], max((part for _, part, _ in parts), key=lambda r: r["machine"]["date"])
-    scenes = list(dict.fromkeys(part["protocol"]["scenes"] for _, part, _ in parts))
+    first, last = parts[0], max(parts, key=lambda r: r["machine"]["date"])
+    scenes = list(dict.fromkeys(part["protocol"]["scenes"] for part in parts))
     seeds = sorted({r["seed"] for r in rows})
     protocol = {**first["protocol"], "data": first["protocol"].get("data", str(DATA)),   # older files: the default
                 "scenes": ",".join(scenes) if all(scenes) else "", "seeds": len(seeds),
-                "seconds": sum(part["protocol"]["seconds"] for _, part, _ in parts)}
+                "seconds": sum(part["protocol"]["seconds"] for part in parts)}
     config = {**first["config"], "set": {k: v for k, v in first["config"]["set"].items() if k != "seed"}}
     return record(title(config, protocol, f"seed(s) {', '.join(map(str, seeds))}, {len(parts)} runs merged"),
-                  "; ".join(part["command"] for _, part, _ in parts), last["machine"], config, protocol, rows,
+                  "; ".join(part["command"] for part in parts), last["machine"], config, protocol, rows,
                   frame_rows)
 
 if __name__ == "__main__":
