@@ -303,10 +303,13 @@ def merge(paths: list[Path]) -> dict:
     """One record from several runs' --json files that differ only in their scenes and seeds (and their dates):
     their rows in the order given, the tables against SGBM and per pass made from all of them. Stops with one line
     on a file that is not such a record, a different protocol, configuration or machine, or a scene and seed twice."""
+    def protocol_of(r: dict) -> dict:
+        return {"data": str(DATA), **r["protocol"]}          # files from before the protocol named it: the default
+
     def same(r: dict) -> dict:
         return {"preset": r["config"]["preset"],
                 "configuration": {k: v for k, v in r["config"]["fields"].items() if k != "seed"},
-                "protocol": {k: v for k, v in r["protocol"].items() if k not in ("scenes", "seeds", "seconds")},
+                "protocol": {k: v for k, v in protocol_of(r).items() if k not in ("scenes", "seeds", "seconds")},
                 "machine": {k: v for k, v in r["machine"].items() if k != "date"}}
 
     parts = []
@@ -326,8 +329,7 @@ def merge(paths: list[Path]) -> dict:
     first, last = parts[0], max(parts, key=lambda r: r["machine"]["date"])
     scenes = list(dict.fromkeys(part["protocol"]["scenes"] for part in parts))
     seeds = sorted({r["seed"] for r in rows})
-    protocol = {**first["protocol"], "data": first["protocol"].get("data", str(DATA)),   # older files: the default
-                "scenes": ",".join(scenes) if all(scenes) else "", "seeds": len(seeds),
+    protocol = {**protocol_of(first), "scenes": ",".join(scenes) if all(scenes) else "", "seeds": len(seeds),
                 "seconds": sum(part["protocol"]["seconds"] for part in parts)}
     config = {**first["config"], "set": {k: v for k, v in first["config"]["set"].items() if k != "seed"}}
     return record(title(config, protocol, f"seed(s) {', '.join(map(str, seeds))}, {len(parts)} runs merged"),

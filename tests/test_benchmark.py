@@ -138,6 +138,12 @@ def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
     def passes_of(r):
         return sorted(r["tables"]["kitti_passes"]["rows"], key=lambda p: (p["scene"], p["seed"], p["pass"]))
     assert passes_of(merged) == passes_of(result) and merged["protocol"]["seeds"] == 2
+    if shared_data.resolve() == (BENCHMARKS.parent.parent / "shared" / "data").resolve():   # the default folder:
+        legacy = json.loads(halves[0].read_text())          # a file from before the protocol named it merges
+        del legacy["protocol"]["data"]
+        halves[0].write_text(json.dumps(legacy))
+        run("real_scenes.py", "--merge", *map(str, halves), "--json", str(tmp_path / "merged.json"))
+        assert json.loads((tmp_path / "merged.json").read_text())["tables"] == merged["tables"]
     other = json.loads(halves[1].read_text())
     other["config"]["fields"]["height"] = 64
     halves[1].write_text(json.dumps(other))
