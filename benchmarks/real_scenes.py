@@ -327,9 +327,10 @@ def merge(paths: list[Path]) -> dict:
     if len({(r["scene"], r["seed"]) for r in rows}) < len(rows):
         raise BadInput("--merge: a scene at the same seed is in more than one of the files")
     first, last = parts[0], max(parts, key=lambda r: r["machine"]["date"])
-    scenes = list(dict.fromkeys(part["protocol"]["scenes"] for part in parts))
+    filters = [part["protocol"]["scenes"] for part in parts]          # "": every scene
+    scenes = ",".join(dict.fromkeys(s for f in filters for s in f.split(","))) if all(filters) else ""
     seeds = sorted({r["seed"] for r in rows})
-    protocol = {**protocol_of(first), "scenes": ",".join(scenes) if all(scenes) else "", "seeds": len(seeds),
+    protocol = {**protocol_of(first), "scenes": scenes, "seeds": len(seeds),
                 "seconds": sum(part["protocol"]["seconds"] for part in parts)}
     config = {**first["config"], "set": {k: v for k, v in first["config"]["set"].items() if k != "seed"}}
     return record(title(config, protocol, f"seed(s) {', '.join(map(str, seeds))}, {len(parts)} runs merged"),

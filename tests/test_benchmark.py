@@ -131,6 +131,7 @@ def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
         part = json.loads(out.read_text())
         for rows in (part["tables"]["real_scenes"]["rows"], part["kitti_frames"]["rows"]):
             rows[:] = [r for r in rows if r["seed"] == seed]
+        part["protocol"]["scenes"] = ["tsukuba,kitti", "kitti,dmb"][seed]     # filters that overlap: named once
         half.write_text(json.dumps(part))
     run("real_scenes.py", "--merge", *map(str, halves), "--json", str(tmp_path / "merged.json"))
     merged = json.loads((tmp_path / "merged.json").read_text())
@@ -138,6 +139,7 @@ def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
     def passes_of(r):
         return sorted(r["tables"]["kitti_passes"]["rows"], key=lambda p: (p["scene"], p["seed"], p["pass"]))
     assert passes_of(merged) == passes_of(result) and merged["protocol"]["seeds"] == 2
+    assert merged["protocol"]["scenes"] == "tsukuba,kitti,dmb" and "matching tsukuba,kitti,dmb:" in merged["title"]
     if shared_data.resolve() == (BENCHMARKS.parent.parent / "shared" / "data").resolve():   # the default folder:
         legacy = json.loads(halves[0].read_text())          # a file from before the protocol named it merges
         del legacy["protocol"]["data"]
