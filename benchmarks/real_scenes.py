@@ -312,15 +312,15 @@ def merge(paths: list[Path]) -> dict:
                 "protocol": {k: v for k, v in protocol_of(r).items() if k not in ("scenes", "seeds", "seconds")},
                 "machine": {k: v for k, v in r["machine"].items() if k != "date"}}
 
-    parts = []
+    parts, keys = [], []                                # each file's record and what must be the same in all
     for path in paths:
         try:
             parts.append(json.loads(path.read_text()))
-            same(parts[-1])
+            keys.append(same(parts[-1]))
         except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
             raise BadInput(f"--merge {path}: not a --json file of benchmarks/real_scenes.py ({e})") from None
-    for path, part in zip(paths[1:], parts[1:]):
-        if differ := [k for k, v in same(part).items() if v != same(parts[0])[k]]:
+    for path, key in zip(paths[1:], keys[1:]):
+        if differ := [k for k, v in key.items() if v != keys[0][k]]:
             raise BadInput(f"--merge {path}: another {' and '.join(differ)} than {paths[0]}")
     rows = [r for part in parts for r in part["tables"]["real_scenes"]["rows"]]
     frame_rows = [r for part in parts for r in part["kitti_frames"]["rows"]]
