@@ -96,11 +96,22 @@ def summary(run, *, last: int | None) -> dict:
 
 
 def row(scene: str, kind: str, cfg: Config, frames: int, truth: str, osn_run, sgbm_run, *, last=None) -> dict:
+    """The scene's row of the table; also one line on stderr as soon as it is made, so that a long run shows each
+    scene's score without waiting for the tables at its end."""
     mine, theirs = summary(osn_run, last=last), summary(sgbm_run, last=len(sgbm_run.rows))
-    return {"scene": scene, "kind": kind, "seed": cfg.seed, "size": f"{cfg.height}x{cfg.width}", "frames": frames,
-            "ground truth": truth,
-            **{f"osn {k}": v for k, v in mine.items()}, **{f"sgbm {k}": v for k, v in theirs.items()},
-            "osn s/frame": osn_run.mean("seconds")}
+    out = {"scene": scene, "kind": kind, "seed": cfg.seed, "size": f"{cfg.height}x{cfg.width}", "frames": frames,
+           "ground truth": truth,
+           **{f"osn {k}": v for k, v in mine.items()}, **{f"sgbm {k}": v for k, v in theirs.items()},
+           "osn s/frame": osn_run.mean("seconds")}
+    m = measure(kind)
+    print(f"{scene} seed {cfg.seed}: osn {m} {out[f'osn {m}']:.4g}, SGBM {out[f'sgbm {m}']:.4g}", file=sys.stderr,
+          flush=True)
+    return out
+
+
+def measure(kind: str) -> str:
+    """A scene's measure against SGBM: D1 on KITTI's pseudo ground truth, bad-1px where there is ground truth."""
+    return "D1 %" if kind == "kitti raw" else "bad-1 %"
 
 
 def played(i: int, n: int) -> int:
@@ -202,10 +213,10 @@ def versus(rows: list[dict]) -> list[dict]:
     out = []
     for scene in dict.fromkeys(r["scene"] for r in rows):
         group = [r for r in rows if r["scene"] == scene]
-        measure = "D1 %" if group[0]["kind"] == "kitti raw" else "bad-1 %"
-        mine = np.array([r[f"osn {measure}"] for r in group], float)
-        theirs = float(group[0][f"sgbm {measure}"])
-        out.append({"scene": scene, "measure": measure, "seeds": len(group), "osn": float(mine.mean()),
+        m = measure(group[0]["kind"])
+        mine = np.array([r[f"osn {m}"] for r in group], float)
+        theirs = float(group[0][f"sgbm {m}"])
+        out.append({"scene": scene, "measure": m, "seeds": len(group), "osn": float(mine.mean()),
                     "osn sd": float(mine.std()), "sgbm": theirs, "gap": float(mine.mean()) - theirs,
                     "osn ahead": bool(mine.mean() < theirs)})
     if out:

@@ -102,6 +102,8 @@ def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
     assert set(result) >= {"title", "machine", "config"} and result["config"]["fields"]["height"] == 32
     assert result["command"].startswith("python benchmarks/real_scenes.py --data ")
     assert [r["scene"] for r in table["rows"]] == [r["scene"] for r in tables(proc.stdout)[0]]
+    made = [line for line in proc.stderr.splitlines() if ": osn " in line]     # each row's line, as it was made
+    assert [line.split(": osn ")[0] for line in made] == [f"{r['scene']} seed {r['seed']}" for r in table["rows"]]
     kinds = {"kitti_raw": "kitti raw", "middlebury": "middlebury", "sceneflow": "sceneflow"}
     assert {r["kind"] for r in table["rows"]} == {k for d, k in kinds.items() if (shared_data / d).is_dir()}
     for r in table["rows"]:
