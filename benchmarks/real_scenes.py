@@ -22,7 +22,8 @@ With --maps DIR, one figure per scene (DIR/<scene>.png): the last frame osn saw,
 ground truth or the pseudo ground truth); drawn from the datasets, so not for publishing.
 With --merge, nothing runs: the --json files of runs that differ only in their scenes or seeds (a long run split
 over processes, one thread each) become one record, its tables made from all their rows.
-The tables go to stdout (Markdown) and, with --json, to a file: {"title", "machine", "config", "tables":
+Each scene's score goes to stderr, one line, as soon as it is made; the tables go to stdout (Markdown) at the end
+and, with --json, to a file: {"title", "machine", "config", "tables":
 {"real_scenes": {"columns", "rows"}, "kitti_passes": {...}}, "kitti_frames": {"columns", "rows"}} (the shape that
 `osn report --speed` reads; the frames stay out of its tables).
 """
