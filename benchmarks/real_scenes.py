@@ -33,7 +33,6 @@ import argparse
 import dataclasses
 import datetime
 import json
-import platform
 import shlex
 import sys
 import time
@@ -50,6 +49,7 @@ from osn.data import FrameSequence, middlebury, repeat, sceneflow
 from osn.experiments import kitti_sequences, run_osn, run_sgbm, scene_config
 from osn.plot import image_row
 from osn.record import markdown, plain, table_record
+from osn.report import machine as report_machine
 from osn.online import Session
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -229,9 +229,7 @@ def versus(rows: list[dict]) -> list[dict]:
 
 def machine(cfg: Config) -> dict:
     gpu = torch.cuda.get_device_name(0) if cfg.device.startswith("cuda") and torch.cuda.is_available() else None
-    return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-            "python": platform.python_version(), "torch": torch.__version__, "device": cfg.device, "gpu": gpu,
-            "threads": torch.get_num_threads(),
+    return {**report_machine(), "device": cfg.device, "gpu": gpu, "threads": torch.get_num_threads(),
             "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
 
 

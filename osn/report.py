@@ -268,9 +268,12 @@ def provenance() -> dict:
 
 
 def machine() -> dict:
+    """Where a run ran: the versions, the CPU and the instruction set torch's CPU kernels use (AVX2, AVX512, ...),
+    and the GPU if any. Another machine's kernels may add floats in another order, and an online run, repeated, then
+    takes another path: on one machine a seed gives the same run every time, on another it need not."""
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
     return {"torch": torch.__version__, "python": platform.python_version(), "platform": platform.platform(),
-            "cpu": cpu_name(), **({"gpu": gpu} if gpu else {})}
+            "cpu": cpu_name(), "cpu kernels": torch.backends.cpu.get_cpu_capability(), **({"gpu": gpu} if gpu else {})}
 
 
 def cpu_name() -> str:

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 COLUMNS = ["size", "D", "mode", "s/frame", "frames/s", "peak memory (MiB)", "params", "GFLOP/frame", "GFLOP/s",
@@ -100,6 +101,7 @@ def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
     result = json.loads(out.read_text())
     table = result["tables"]["real_scenes"]
     assert set(result) >= {"title", "machine", "config"} and result["config"]["fields"]["height"] == 32
+    assert result["machine"]["cpu kernels"] == torch.backends.cpu.get_cpu_capability()   # a seed's run differs by it
     assert result["command"].startswith("python benchmarks/real_scenes.py --data ")
     assert [r["scene"] for r in table["rows"]] == [r["scene"] for r in tables(proc.stdout)[0]]
     made = [line for line in proc.stderr.splitlines() if ": osn " in line]     # each row's line, as it was made
