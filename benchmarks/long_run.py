@@ -27,6 +27,7 @@ import torch
 
 from osn.cli import parser, run
 from osn.record import markdown, plain, table_record
+from osn.report import machine as report_machine
 
 COLUMNS = ("frames", "RSS (MiB)", "s/frame")
 
@@ -104,7 +105,7 @@ def speed_record(curves: dict[str, list[float]], *, size, threads: int, date: st
     table = windows(curves)
     return {"title": f"Long run: {len(curves['seconds'])} frames of random dots at {size[0]}x{size[1]}",
             "command": "python benchmarks/long_run.py " + " ".join(sys.argv[1:]), "date": date,
-            "machine": {"torch": torch.__version__, "device": "cpu", "threads": threads},
+            "machine": {**report_machine(), "device": "cpu", "threads": threads},
             "tables": {"windows": table_record(table, COLUMNS)}, "threads": threads,
             "start": table[0], "end": table[-1], **curves}
 

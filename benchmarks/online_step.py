@@ -21,8 +21,9 @@ writes (its inputs, outputs and weights, a lower bound on its memory traffic) wi
 memory bandwidth (a large tensor copy) that it achieves. "volume + first 3D conv" also states the MiB of the
 (2F, D/4+1, H/4, W/4) feature volumes that the reference path builds and the fast path never does.
 
-With --json FILE both tables (unrounded; the "of ..." columns as fractions) and the machine's figures (torch, device,
-threads, the matmul rate and the bandwidth) also go to FILE, in the shape that `osn report --speed FILE` reads
+With --json FILE both tables (unrounded; the "of ..." columns as fractions) and the machine's figures (osn.report's
+machine record: versions, CPU, the instruction set of torch's CPU kernels; the device, threads, the matmul rate and the
+bandwidth) also go to FILE, in the shape that `osn report --speed FILE` reads
 (osn.report.write_speed).
 """
 from __future__ import annotations
@@ -47,7 +48,7 @@ from osn.data import random_dot
 from osn.record import markdown
 from osn.loss import LossWeights, matching_prior_term, self_supervised_loss
 from osn.online import network_max_disp, remember_good, to_input
-from osn.report import cpu_name, write_speed
+from osn.report import cpu_name, machine as report_machine, write_speed
 from osn.volume import soft_argmin, volume_conv
 
 COLUMNS = ("size", "D", "mode", "s/frame", "frames/s", "peak memory (MiB)", "params", "GFLOP/frame", "GFLOP/s",
@@ -321,7 +322,7 @@ def main(argv: list[str] | None = None) -> None:
     print("\nWhere the full step's time goes (each part alone; forward + backward):\n")
     print(table(PART_COLUMNS, part_table))
     if args.json:
-        machine = {"torch": torch.__version__, "device": args.device, "device name": device_name(args.device),
+        machine = {**report_machine(), "device": args.device, "device name": device_name(args.device),
                    "threads": torch.get_num_threads(), "float32 matmul GFLOP/s": peak / 1e9,
                    "memory bandwidth GB/s": memory_rate / 1e9}
         command = shlex.join(["python", "benchmarks/online_step.py", *(sys.argv[1:] if argv is None else argv)])

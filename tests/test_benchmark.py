@@ -76,6 +76,7 @@ def test_online_step_prints_the_modes_and_the_parts(tmp_path):
     result = json.loads((tmp_path / "step.json").read_text())
     assert result["machine"]["float32 matmul GFLOP/s"] > 0 and result["machine"]["memory bandwidth GB/s"] > 0
     assert "--smallest" in result["command"] and result["machine"]["threads"] == 1
+    assert result["machine"]["cpu kernels"] == torch.backends.cpu.get_cpu_capability()   # speed depends on them
     for name, printed in (("modes", modes), ("parts", parts)):
         table = result["tables"][name]
         assert table["columns"] == list(printed[0]) and len(table["rows"]) == len(printed)
@@ -169,6 +170,7 @@ def test_long_run_prints_memory_and_speed_at_the_start_and_the_end(tmp_path):
     assert proc.stdout.strip().splitlines()[-1].startswith("start (frames 1-1): ")
     result = json.loads(out.read_text())
     assert len(result["rss_mib"]) == len(result["seconds"]) == 4 and result["threads"] == 1
+    assert result["machine"]["cpu kernels"] == torch.backends.cpu.get_cpu_capability()
     table = result["tables"]["windows"]
     assert result["start"] == table["rows"][0] and result["end"] == table["rows"][-1] and result["title"]
     assert all(math.isfinite(v) and v > 0 for v in result["rss_mib"] + result["seconds"])
