@@ -22,6 +22,9 @@ With --maps DIR, one figure per scene (DIR/<scene>.png): the last frame osn saw,
 ground truth or the pseudo ground truth); drawn from the datasets, so not for publishing.
 With --merge, nothing runs: the --json files of runs that differ only in their scenes or seeds (a long run split
 over processes, one thread each) become one record, its tables made from all their rows.
+With --compare BASE OTHER, nothing runs: two records (runs or merges) of one protocol on one machine at two
+configurations, paired by scene and seed: OTHER - BASE on each scene's measure, the pairs OTHER is better on with a
+two-sided sign test, and per scene both seeds' means against SGBM (how many scenes each is ahead on, the mean gap).
 Each scene's score goes to stderr, one line, as soon as it is made; the tables go to stdout (Markdown) at the end
 and, with --json, to a file: {"title", "machine", "config", "tables":
 {"real_scenes": {"columns", "rows"}, "kitti_passes": {...}}, "kitti_frames": {"columns", "rows"}} (the shape that
@@ -33,6 +36,7 @@ import argparse
 import dataclasses
 import datetime
 import json
+import math
 import shlex
 import sys
 import time
@@ -253,8 +257,16 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--merge", type=Path, nargs="+", metavar="JSON", help="run nothing: one record, with --json, "
                    "from the --json files of runs of one protocol split over processes (by --scenes, or by seed "
                    "with --set seed=K): their rows together, the table against SGBM and the passes made again")
+    p.add_argument("--compare", type=Path, nargs=2, metavar=("BASE", "OTHER"), help="run nothing: two --json "
+                   "records of one protocol and machine at two configurations, paired by scene and seed")
     args = p.parse_args(argv)
     command = shlex.join(["python", "benchmarks/real_scenes.py", *(sys.argv[1:] if argv is None else argv)])
+    if args.compare:
+        result = compare(*args.compare, command)
+        print(f"{result['title']}\n\n{markdown(result['tables']['paired']['rows'])}\n"
+              f"{markdown(result['tables']['per_scene']['rows'])}", end="")
+        write(args.json, result)
+        return result
     result = merge(args.merge) if args.merge else run(args, command)
     print(f"{result['title']}\n{result['machine']['date']}, torch {result['machine']['torch']}, "
           f"{result['machine']['device']}, {result['machine']['threads']} threads, "
@@ -263,10 +275,14 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"\nosn against SGBM:\n\n{markdown(result['tables']['versus_sgbm']['rows'])}", end="")
     if passes := result["tables"]["kitti_passes"]["rows"]:
         print(f"\nKITTI, each pass:\n\n{markdown(passes)}", end="")
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(plain(result), indent=2) + "\n")
+    write(args.json, result)
     return result
+
+
+def write(path: Path | None, result: dict) -> None:
+    if path:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(plain(result), indent=2) + "\n")
 
 
 def run(args, command: str) -> dict:
@@ -309,29 +325,39 @@ def record(title: str, command: str, where: dict, config: dict, protocol: dict, 
             "kitti_frames": table_record(frame_rows)}
 
 
+def protocol_of(r: dict) -> dict:
+    return {"data": str(DATA), **r["protocol"]}          # files from before the protocol named it: the default
+
+
+def kept(r: dict) -> dict:
+    """What two records' runs must share to be merged (all of it) or compared (all but the configuration)."""
+    return {"preset": r["config"]["preset"],
+            "configuration": {k: v for k, v in r["config"]["fields"].items() if k != "seed"},
+            "protocol": {k: v for k, v in protocol_of(r).items() if k not in ("scenes", "seeds", "seconds")},
+            "machine": {k: v for k, v in r["machine"].items() if k != "date"}}
+
+
+def load(paths: list[Path], flag: str, *, free: tuple[str, ...] = ()) -> list[dict]:
+    """The records of paths; one line on a file that is not such a record or differs from the first in more than
+    `free` (of kept's keys)."""
+    parts, keys = [], []
+    for path in paths:
+        try:
+            parts.append(json.loads(path.read_text()))
+            keys.append(kept(parts[-1]))
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+            raise BadInput(f"{flag} {path}: not a --json file of benchmarks/real_scenes.py ({e})") from None
+    for path, key in zip(paths[1:], keys[1:]):
+        if differ := [k for k, v in key.items() if v != keys[0][k] and k not in free]:
+            raise BadInput(f"{flag} {path}: another {' and '.join(differ)} than {paths[0]}")
+    return parts
+
+
 def merge(paths: list[Path]) -> dict:
     """One record from several runs' --json files that differ only in their scenes and seeds (and their dates):
     their rows in the order given, the tables against SGBM and per pass made from all of them. Stops with one line
     on a file that is not such a record, a different protocol, configuration or machine, or a scene and seed twice."""
-    def protocol_of(r: dict) -> dict:
-        return {"data": str(DATA), **r["protocol"]}          # files from before the protocol named it: the default
-
-    def same(r: dict) -> dict:
-        return {"preset": r["config"]["preset"],
-                "configuration": {k: v for k, v in r["config"]["fields"].items() if k != "seed"},
-                "protocol": {k: v for k, v in protocol_of(r).items() if k not in ("scenes", "seeds", "seconds")},
-                "machine": {k: v for k, v in r["machine"].items() if k != "date"}}
-
-    parts, keys = [], []                                # each file's record and what must be the same in all
-    for path in paths:
-        try:
-            parts.append(json.loads(path.read_text()))
-            keys.append(same(parts[-1]))
-        except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
-            raise BadInput(f"--merge {path}: not a --json file of benchmarks/real_scenes.py ({e})") from None
-    for path, key in zip(paths[1:], keys[1:]):
-        if differ := [k for k, v in key.items() if v != keys[0][k]]:
-            raise BadInput(f"--merge {path}: another {' and '.join(differ)} than {paths[0]}")
+    parts = load(paths, "--merge")
     rows = [r for part in parts for r in part["tables"]["real_scenes"]["rows"]]
     frame_rows = [r for part in parts for r in part["kitti_frames"]["rows"]]
     if len({(r["scene"], r["seed"]) for r in rows}) < len(rows):
@@ -346,6 +372,47 @@ def merge(paths: list[Path]) -> dict:
     return record(title(config, protocol, f"seed(s) {', '.join(map(str, seeds))}, {len(parts)} runs merged"),
                   "; ".join(part["command"] for part in parts), last["machine"], config, protocol, rows,
                   frame_rows)
+
+
+def sign_test(better: int, worse: int) -> float:
+    """Two-sided sign test: the chance of a split at least this uneven between better and worse if neither
+    configuration were better (ties left out)."""
+    n, k = better + worse, min(better, worse)
+    return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n) if n else 1.0
+
+
+def compare(base_path: Path, other_path: Path, command: str) -> dict:
+    """OTHER against BASE, paired by scene and seed (the scenes and seeds both have): per pair OTHER - BASE on the
+    scene's measure (negative: OTHER better), per scene both's mean over the seeds against SGBM (versus), and an
+    "all" row of each: the pairs OTHER is better and worse on, the sign test, the mean and median change; the scenes
+    each is ahead of SGBM on, and the mean gap. Stops with one line unless both are records of one protocol on one
+    machine."""
+    base, other = load([base_path, other_path], "--compare", free=("configuration", "preset"))
+    rows = [{(r["scene"], r["seed"]): r for r in part["tables"]["real_scenes"]["rows"]} for part in (base, other)]
+    both = [key for key in rows[0] if key in rows[1]]
+    if not both:
+        raise BadInput(f"--compare {other_path}: no scene at a seed that {base_path} has too")
+    paired = []
+    for key in both:
+        m = measure(rows[0][key]["kind"])
+        a, b = rows[0][key][f"osn {m}"], rows[1][key][f"osn {m}"]
+        paired.append({"scene": key[0], "seed": key[1], "measure": m, "base": a, "other": b, "change": b - a})
+    changes = np.array([r["change"] for r in paired])
+    better, worse = int((changes < 0).sum()), int((changes > 0).sum())
+    paired.append({"scene": "all", "seed": None, "measure": f"other better on {better} of {len(changes)}, worse on "
+                   f"{worse}; sign test p = {sign_test(better, worse):.2g}", "base": None, "other": None,
+                   "change": f"mean {changes.mean():+.3g}, median {np.median(changes):+.3g}"})
+    sides = [versus([rows[i][key] for key in both]) for i in (0, 1)]
+    per_scene = [{"scene": a["scene"], "measure": a["measure"], "seeds": a["seeds"], "base": a["osn"],
+                  "other": b["osn"], "sgbm": a["sgbm"], "base gap": a["gap"], "other gap": b["gap"],
+                  "base ahead": a["osn ahead"], "other ahead": b["osn ahead"]} for a, b in zip(*sides)]
+    fields = [part["config"]["fields"] for part in (base, other)]
+    differ = {k: [fields[0][k], fields[1][k]] for k in fields[0] if k != "seed" and fields[0][k] != fields[1].get(k)}
+    named = ", ".join(f"{k} {a} -> {b}" for k, (a, b) in differ.items()) or "the same configuration"
+    return {"title": f"{other_path} against {base_path} ({named}): {len(both)} pairs of scene and seed",
+            "command": command, "machine": base["machine"], "protocol": protocol_of(base),
+            "config": {"base": base["config"], "other": other["config"], "differ": differ},
+            "tables": {"paired": table_record(paired), "per_scene": table_record(per_scene)}}
 
 if __name__ == "__main__":
     try:

@@ -160,6 +160,41 @@ def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
         f"real_scenes.py: error: --merge {halves[1]}: another configuration than {halves[0]}"]
 
 
+def test_real_scenes_compare_pairs_two_configurations_by_scene_and_seed(tmp_path):
+    def record(guide, scores):              # a record as real_scenes writes it: rows of (scene, seed, osn bad-1)
+        rows = [{"scene": scene, "kind": "middlebury", "seed": seed, "osn bad-1 %": v, "sgbm bad-1 %": 10.0}
+                for (scene, seed), v in scores.items()]
+        return {"title": "t", "command": "c", "machine": {"cpu": "x", "date": "d"}, "kitti_frames": {"rows": []},
+                "config": {"preset": "cpu", "set": {}, "fields": {"seed": 0, "upsample_guide": guide}},
+                "protocol": {"data": "d", "frames": 300, "height": 256, "scenes": "", "seeds": 2, "seconds": 1},
+                "tables": {"real_scenes": {"rows": rows}}}
+    base = {("A", 0): 12.0, ("A", 1): 8.0, ("B", 0): 9.0, ("B", 1): 9.5, ("C", 0): 5.0}      # C: only in base
+    other = {("A", 0): 11.0, ("A", 1): 7.0, ("B", 0): 9.0, ("B", 1): 10.5, ("D", 0): 1.0}     # D: only in other
+    paths = [tmp_path / "base.json", tmp_path / "other.json"]
+    for path, (guide, scores) in zip(paths, ((20.0, base), (40.0, other))):
+        path.write_text(json.dumps(record(guide, scores)))
+    run("real_scenes.py", "--compare", *map(str, paths), "--json", str(tmp_path / "c.json"))
+    result = json.loads((tmp_path / "c.json").read_text())
+    assert result["config"]["differ"] == {"upsample_guide": [20.0, 40.0]} and "20.0 -> 40.0" in result["title"]
+    *paired, total = result["tables"]["paired"]["rows"]
+    assert [(r["scene"], r["seed"], r["change"]) for r in paired] == [("A", 0, -1), ("A", 1, -1), ("B", 0, 0),
+                                                                       ("B", 1, 1)]
+    # better on 2, worse on 1, a tie left out: P(a split as uneven of 3) = 2 * (1 + 3) / 8 = 1
+    assert total["measure"] == "other better on 2 of 4, worse on 1; sign test p = 1"
+    assert total["change"] == "mean -0.25, median -0.5"
+    *scenes, every = result["tables"]["per_scene"]["rows"]
+    assert [(r["scene"], r["base"], r["other"], r["base ahead"], r["other ahead"]) for r in scenes] == [
+        ("A", 10.0, 9.0, False, True), ("B", 9.25, 9.75, True, True)]
+    assert (every["base ahead"], every["other ahead"], every["other gap"]) == ("1 of 2", "2 of 2", -0.625)
+    other = record(40.0, other)
+    other["protocol"]["frames"] = 100
+    paths[1].write_text(json.dumps(other))
+    refused = subprocess.run([sys.executable, str(BENCHMARKS / "real_scenes.py"), "--compare", *map(str, paths)],
+                             capture_output=True, text=True, timeout=60)
+    assert refused.returncode == 2 and refused.stderr.strip().splitlines() == [
+        f"real_scenes.py: error: --compare {paths[1]}: another protocol than {paths[0]}"]
+
+
 def test_long_run_prints_memory_and_speed_at_the_start_and_the_end(tmp_path):
     out = tmp_path / "long_run.json"
     proc = run("long_run.py", "--frames", "4", "--height", "32", "--width", "64", "--threads", "1",
