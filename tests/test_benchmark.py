@@ -173,9 +173,13 @@ def test_real_scenes_compare_pairs_two_configurations_by_scene_and_seed(tmp_path
     paths = [tmp_path / "base.json", tmp_path / "other.json"]
     for path, (guide, scores) in zip(paths, ((20.0, base), (40.0, other))):
         path.write_text(json.dumps(record(guide, scores)))
+    newer = json.loads(paths[1].read_text())       # a field the base's record predates is named too
+    newer["config"]["fields"]["coarse_loss"] = 0.5
+    paths[1].write_text(json.dumps(newer))
     run("real_scenes.py", "--compare", *map(str, paths), "--json", str(tmp_path / "c.json"))
     result = json.loads((tmp_path / "c.json").read_text())
-    assert result["config"]["differ"] == {"upsample_guide": [20.0, 40.0]} and "20.0 -> 40.0" in result["title"]
+    assert result["config"]["differ"] == {"upsample_guide": [20.0, 40.0], "coarse_loss": [None, 0.5]}
+    assert "upsample_guide 20.0 -> 40.0, coarse_loss None -> 0.5" in result["title"]
     *paired, total = result["tables"]["paired"]["rows"]
     assert [(r["scene"], r["seed"], r["change"]) for r in paired] == [("A", 0, -1), ("A", 1, -1), ("B", 0, 0),
                                                                        ("B", 1, 1)]
