@@ -407,12 +407,13 @@ def compare(base_path: Path, other_path: Path, command: str) -> dict:
                   "other": b["osn"], "sgbm": a["sgbm"], "base gap": a["gap"], "other gap": b["gap"],
                   "base ahead": a["osn ahead"], "other ahead": b["osn ahead"]} for a, b in zip(*sides)]
     fields, others = (kept(part)["configuration"] for part in (base, other))   # the fields but the seed
-    differ = {k: [fields.get(k), others.get(k)] for k in {**fields, **others} if fields.get(k) != others.get(k)}
+    differ = {k: [fields.get(k), others.get(k)] for k in fields | others if fields.get(k) != others.get(k)}
     named = ", ".join(f"{k} {x} -> {y}" for k, (x, y) in differ.items()) or "the same configuration"
     return {"title": f"{other_path} against {base_path} ({named}): {len(both)} pairs of scene and seed",
             "command": command, "machine": base["machine"], "protocol": protocol_of(base),
             "config": {"base": base["config"], "other": other["config"], "differ": differ},
             "tables": {"paired": table_record(paired), "per_scene": table_record(per_scene)}}
+
 
 if __name__ == "__main__":
     try:

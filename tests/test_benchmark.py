@@ -171,11 +171,10 @@ def test_real_scenes_compare_pairs_two_configurations_by_scene_and_seed(tmp_path
     base = {("A", 0): 12.0, ("A", 1): 8.0, ("B", 0): 9.0, ("B", 1): 9.5, ("C", 0): 5.0}      # C: only in base
     other = {("A", 0): 11.0, ("A", 1): 7.0, ("B", 0): 9.0, ("B", 1): 10.5, ("D", 0): 1.0}     # D: only in other
     paths = [tmp_path / "base.json", tmp_path / "other.json"]
-    for path, (guide, scores) in zip(paths, ((20.0, base), (40.0, other))):
-        path.write_text(json.dumps(record(guide, scores)))
-    newer = json.loads(paths[1].read_text())       # a field the base's record predates is named too
-    newer["config"]["fields"]["coarse_loss"] = 0.5
-    paths[1].write_text(json.dumps(newer))
+    records = [record(20.0, base), record(40.0, other)]
+    records[1]["config"]["fields"]["coarse_loss"] = 0.5    # a field the base's record predates is named too
+    for path, rec in zip(paths, records):
+        path.write_text(json.dumps(rec))
     run("real_scenes.py", "--compare", *map(str, paths), "--json", str(tmp_path / "c.json"))
     result = json.loads((tmp_path / "c.json").read_text())
     assert result["config"]["differ"] == {"upsample_guide": [20.0, 40.0], "coarse_loss": [None, 0.5]}
