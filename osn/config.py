@@ -162,6 +162,7 @@ def differences() -> list[dict]:
 
 
 def field_help() -> dict[str, str]:
-    """Each Config field's trailing comment above: its --help text."""
+    """Each Config field's trailing comment above, with the comment lines indented under it: its --help text."""
     source = inspect.getsource(Config)
-    return dict(re.findall(r"^\s+(\w+):[^=#\n]+=[^#\n]+#\s*(.+)$", source, flags=re.M))
+    found = re.findall(r"^\s+(\w+):[^=#\n]+=[^#\n]+#\s*(.+)$((?:\n {8,}#.*)*)", source, flags=re.M)
+    return {name: " ".join([first, *re.findall(r"#\s*(.+)", more)]) for name, first, more in found}

@@ -14,6 +14,7 @@ import pytest
 import torch
 
 from osn.cli import main
+from osn.config import field_help
 
 SHIFT = 6                       # px of the 48x96 images; the network sees them at 32x64
 TINY = ["--height", "32", "--width", "64", "--max-disp", "16", "--quiet"]
@@ -140,6 +141,8 @@ def test_help_lists_every_config_field(capsys):
     for flag in ("--height", "--max-disp", "--lr", "--seed", "--device", "--no-lstm", "--no-backprop",
                  "--lstm-kernel", "--max-failures"):
         assert flag in text
+    assert field_help()["max_failures"].endswith("before the last good weights are restored")   # its second line
+    assert field_help()["upsample"].startswith("osn: cost to H x W") and "prediction" not in field_help()["upsample"]
 
 
 def bad_inputs(pair, tmp_path):
