@@ -141,8 +141,9 @@ def test_help_lists_every_config_field(capsys):
     for flag in ("--height", "--max-disp", "--lr", "--seed", "--device", "--no-lstm", "--no-backprop",
                  "--lstm-kernel", "--max-failures"):
         assert flag in text
-    assert field_help()["max_failures"].endswith("before the last good weights are restored")   # its second line
-    assert field_help()["upsample"].startswith("osn: cost to H x W") and "prediction" not in field_help()["upsample"]
+    helps = field_help()
+    assert helps["max_failures"].endswith("before the last good weights are restored")   # its second line
+    assert helps["upsample"].startswith("osn: cost to H x W") and "prediction" not in helps["upsample"]
 
 
 def bad_inputs(pair, tmp_path):

@@ -203,8 +203,9 @@ def test_learning_happens_on_a_random_dot_video():
     3.96 / 3.09 / 3.06 / 2.44 px at seeds 0-7 (2026-12-21, AMD EPYC; 1.12 here). Once the matching prior has faded
     (update 100) the cost's logits can sharpen on a wrong disparity, where the photometric gradient through the
     saturated soft-argmin is small (seed 5: their spread over d is 12 over frames 100-109, 67 over frames 120-129;
-    EPE 2.6 then 6.5 px). With the prior never faded, seeds 4 and 5 end at 2.26 and 1.14 px. A change that fails
-    here may have moved this run onto that path: run other seeds."""
+    EPE 2.6 then 6.5 px; the Match-Net's activations grow 8x over frames 110-122, its weights' norm by < 0.1 %).
+    With the prior never faded, seeds 4 and 5 end at 2.26 and 1.14 px. A change that fails here may have moved
+    this run onto that path: run other seeds."""
     cfg = Config(height=64, width=128, max_disp=24, census=0.0)
     epe = [r.metrics["epe_noc"] for r in run_online(Session.create(cfg), random_dot(frames=120, height=64, width=128,
                                                                                       max_disp=24, seed=3))]
