@@ -2,8 +2,8 @@
 
 Each field's comment says where its value comes from: "§N" is the paper's (Zhong, Li, Dai 2018); "paper silent" is a
 choice where the paper says nothing, shared by both methods; "osn:" marks one of osn's additions to the paper's
-method, which the `paper` method turns off (METHODS). A field's comment is also its --help text and, for the fields
-where the two methods differ, the reason in the table `differences()` makes.
+method, which the `paper` method turns off (METHODS); "opt-in" is off in both. A field's comment is also its --help
+text and, for the fields where the two methods differ, the reason in the table `differences()` makes.
 """
 from __future__ import annotations
 
@@ -24,6 +24,9 @@ class Config:
     match_channels: int = 16        # paper silent: width of the 3D hourglass at full volume resolution
     lstm: bool = True               # §3.5: two cLSTMs; False: each a plain conv block (ablation types 1, 2)
     lstm_kernel: int = 3            # §3.5: "very small kernels for the cLSTM (e.g. 3x3)"
+    match_norm: bool = False        # opt-in: an instance norm after each Match-Net 3D conv but the projection, so
+                                    # that its activations' scale cannot drift; it helps the shared KITTI video, not
+                                    # the repeated pairs (off by default)
     upsample: str = "convex"        # osn: cost to H x W by a learned convex upsampler (RAFT): sharp edges; or bilinear
     # the prediction
     upsample_guide: float = 20.0    # osn: upsampler's cell logits minus this x their warping error (edge side); 0: off
@@ -117,7 +120,8 @@ class Config:
 
 
 # the fields that shape the weights: a checkpoint fixes them
-ARCHITECTURE = ("features", "feature_layers", "scale", "match_channels", "lstm", "lstm_kernel", "upsample")
+ARCHITECTURE = ("features", "feature_layers", "scale", "match_channels", "lstm", "lstm_kernel", "match_norm",
+                "upsample")
 
 # The two methods every notebook runs: the paper's (§3-§5 as written; where it is silent, the plainest choice of
 # the works it builds on) and osn's defaults. Each sets the same fields, those where they differ.

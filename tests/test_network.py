@@ -1,4 +1,5 @@
 """Invariants of the network's parts: the feature volume, soft-argmin, the cLSTM state, the ablation switches."""
+import pytest
 import torch
 
 from osn import Config, OpenStereoNet
@@ -85,12 +86,13 @@ def test_fused_volume_conv_equals_the_conv_of_the_built_volume():
         assert (fast - reference).abs().max() < 1e-12, (b, f, h, w, levels)
 
 
-def test_fast_path_matches_the_reference_path():
+@pytest.mark.parametrize("match_norm", [False, True])
+def test_fast_path_matches_the_reference_path(match_norm):
     """The whole network, outputs and weight gradients: fast (fused first layer, channels_last_3d) against the
     reference, same weights, float32. Measured relative error: 7e-8 on the disparities, 7e-7 on the cost and 5e-7 on
     the weight gradients."""
     torch.manual_seed(0)
-    cfg = Config(height=32, width=64, max_disp=16)
+    cfg = Config(height=32, width=64, max_disp=16, match_norm=match_norm)
     nets = [OpenStereoNet(cfg.replace(fast=fast)) for fast in (False, True)]
     nets[1].load_state_dict(nets[0].state_dict())
     left, right = torch.rand(1, 3, 32, 64), torch.rand(1, 3, 32, 64)
@@ -148,3 +150,22 @@ def test_guided_upsampler_takes_an_edge_pixel_cost_from_the_cell_that_matches_it
     assert (disps[0.0][:, edge] - far).abs().median() > 2
     interior = torch.cat([torch.arange(16, 22), torch.arange(36, 44)])
     assert torch.allclose(disps[20.0][:, interior], disps[0.0][:, interior], atol=1e-4)
+
+
+def test_the_match_norm_makes_the_cost_blind_to_the_scale_of_a_3d_convs_output():
+    """With match_norm each Match-Net 3D conv's output is normalized per channel: scaling a conv's weights and bias
+    (the first, and one in the encoder) leaves the cost as it was, so that the activations' scale cannot drift into
+    the cost's logits (the random-dot test's late climb); without it the cost changes."""
+    left, right = torch.rand(1, 3, 32, 64), torch.rand(1, 3, 32, 64)
+    change = {}
+    for norm in (True, False):
+        torch.manual_seed(0)
+        net = OpenStereoNet(CFG.replace(match_norm=norm))
+        with torch.no_grad():
+            before = net(left, right, max_disp=16)["cost"]
+            for conv in (net.match_net.first, net.match_net.enc1[0][0]):
+                conv.weight.mul_(3.0)
+                conv.bias.mul_(3.0)
+            net.reset()
+            change[norm] = ((net(left, right, max_disp=16)["cost"] - before).norm() / before.norm()).item()
+    assert change[True] < 1e-3 and change[False] > 0.1, change

@@ -94,8 +94,9 @@ def changed_blocks(session, before):
     return changed
 
 
-def test_the_blocks_cover_every_weight_once():
-    model = Session.create(CFG).model
+@pytest.mark.parametrize("match_norm", [False, True])
+def test_the_blocks_cover_every_weight_once(match_norm):
+    model = Session.create(CFG.replace(match_norm=match_norm)).model
     in_blocks = [id(p) for modules in model.blocks().values() for m in modules for p in m.parameters()]
     assert sorted(in_blocks) == sorted(id(p) for p in model.parameters())
 
