@@ -26,7 +26,7 @@ class Config:
     lstm_kernel: int = 3            # §3.5: "very small kernels for the cLSTM (e.g. 3x3)"
     match_norm: bool = False        # opt-in: an instance norm after each Match-Net 3D conv but the projection, so
                                     # that its activations' scale cannot drift; it helps the shared KITTI video, not
-                                    # the repeated pairs (off by default)
+                                    # the repeated pairs
     upsample: str = "convex"        # osn: cost to H x W by a learned convex upsampler (RAFT): sharp edges; or bilinear
     # the prediction
     upsample_guide: float = 20.0    # osn: upsampler's cell logits minus this x their warping error (edge side); 0: off

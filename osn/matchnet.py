@@ -10,19 +10,18 @@ from .clstm import recurrent
 from .volume import volume_conv
 
 
-def instance_norm(c: int, norm: bool) -> nn.Module:
-    """Each channel to zero mean and unit variance over the volume (D, H, W), then a learnt scale and shift."""
-    return nn.InstanceNorm3d(c, affine=True) if norm else nn.Identity()
+def after_conv(c: int, norm: bool) -> list[nn.Module]:
+    """What follows each 3D conv but the projection: with norm, an instance norm (each channel to zero mean and unit
+    variance over the volume (D, H, W), then a learnt scale and shift); then the leaky ReLU."""
+    return ([nn.InstanceNorm3d(c, affine=True)] if norm else []) + [nn.LeakyReLU(0.1, inplace=True)]
 
 
 def conv3d(cin: int, cout: int, *, stride: int = 1, norm: bool = False) -> nn.Sequential:
-    return nn.Sequential(nn.Conv3d(cin, cout, 3, stride=stride, padding=1), instance_norm(cout, norm),
-                         nn.LeakyReLU(0.1, inplace=True))
+    return nn.Sequential(nn.Conv3d(cin, cout, 3, stride=stride, padding=1), *after_conv(cout, norm))
 
 
 def up3d(cin: int, cout: int, *, norm: bool = False) -> nn.Sequential:
-    return nn.Sequential(nn.ConvTranspose3d(cin, cout, 4, stride=2, padding=1), instance_norm(cout, norm),
-                         nn.LeakyReLU(0.1, inplace=True))
+    return nn.Sequential(nn.ConvTranspose3d(cin, cout, 4, stride=2, padding=1), *after_conv(cout, norm))
 
 
 class MatchNet(nn.Module):
@@ -34,7 +33,7 @@ class MatchNet(nn.Module):
         super().__init__()
         c = channels
         self.first = nn.Conv3d(2 * features, c, 3, padding=1)   # applied to the feature volume by volume_conv
-        self.first_norm = instance_norm(c, norm)
+        self.first_act = nn.Sequential(*after_conv(c, norm))
         self.enc0 = conv3d(c, c, norm=norm)
         self.enc1 = nn.Sequential(conv3d(c, 2 * c, stride=2, norm=norm), conv3d(2 * c, 2 * c, norm=norm))
         self.enc2 = nn.Sequential(conv3d(2 * c, 4 * c, stride=2, norm=norm), conv3d(4 * c, 4 * c, norm=norm))
@@ -46,7 +45,7 @@ class MatchNet(nn.Module):
     def forward(self, reference: torch.Tensor, other: torch.Tensor, levels: int, *, fused: bool = True) -> torch.Tensor:
         # (B, F, H, W) x2 -> cost (B, levels, H, W) of the volume feature_volume(reference, other, levels)
         assert all(s % 4 == 0 for s in reference.shape[2:]), f"H, W must be multiples of 4, got {reference.shape}"
-        x0 = F.leaky_relu(self.first_norm(volume_conv(reference, other, levels, self.first, fused=fused)), 0.1)
+        x0 = self.first_act(volume_conv(reference, other, levels, self.first, fused=fused))
         x0 = self.enc0(x0.contiguous(memory_format=torch.channels_last_3d) if fused else x0)
         x1 = self.enc1(x0)
         x2 = self.lstm(self.enc2(x1))                            # bottleneck cLSTM, (B, 4c, ~D/4, H/4, W/4)

@@ -64,7 +64,7 @@ class OpenStereoNet(nn.Module):
         "portions"): updating a part near the output needs the backward pass through the parts after it only."""
         m = self.match_net
         return {"features": [self.feature_net], "feature lstm": [self.feature_lstm],
-                "encoder": [m.first, m.first_norm, m.enc0, m.enc1, m.enc2], "bottleneck lstm": [m.lstm],
+                "encoder": [m.first, m.first_act, m.enc0, m.enc1, m.enc2], "bottleneck lstm": [m.lstm],
                 "decoder": [m.dec1, m.dec0, m.project] + ([self.upsampler] if self.upsampler else [])}
 
     def reset(self) -> None:
