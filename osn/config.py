@@ -31,6 +31,8 @@ class Config:
     # the prediction
     upsample_guide: float = 20.0    # osn: upsampler's cell logits minus this x their warping error (edge side); 0: off
     fill_occlusions: bool = True    # osn: the map's pixels failing the left-right check filled from the background
+    subpixel: float = 0.0           # opt-in: each of the map's disparities to the data term's minimum within this
+                                    # many px of the input (osn.subpixel), between the cost's levels; 0: off
     # the loss (§4.2)
     mu: float = 0.05                # §4.2: weight of the regularization term
     lambda1: float = 0.8            # §4.2: SSIM weight
@@ -70,7 +72,7 @@ class Config:
             raise UsageError(f"loss_scales_kept {self.loss_scales_kept}: at least 1 level stays")
         positive = ("height", "width", "features", "feature_layers", "scale", "match_channels", "lstm_kernel",
                     "loss_scales", "lr", "prior_temperature", "max_failures")
-        weights = ("mu", "lambda1", "lambda2", "census", "matching_prior", "upsample_guide",
+        weights = ("mu", "lambda1", "lambda2", "census", "matching_prior", "upsample_guide", "subpixel",
                    "startup_frames")
         for name in positive + weights:
             value, strict = getattr(self, name), name in positive

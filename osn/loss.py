@@ -119,17 +119,24 @@ def census_distance(a: torch.Tensor, b: torch.Tensor, radius: int = 3) -> torch.
     return _CensusDistance.apply(ga, gb, radius)
 
 
-def data_term(image: torch.Tensor, recon: torch.Tensor, mask: torch.Tensor, *, lambda1: float = 0.8,
-              lambda2: float = 0.1, census: float = 0.0) -> torch.Tensor:
-    """L_data = mean over mask of lambda1 (1 - SSIM)/2 + lambda2 (|I - I'| + |grad I - grad I'|), plus census x
-    census_distance(I, I') where census > 0 (not the paper's)."""
+def data_error(image: torch.Tensor, recon: torch.Tensor, *, lambda1: float = 0.8, lambda2: float = 0.1,
+               census: float = 0.0) -> torch.Tensor:
+    """The data term per pixel, (B, 3, H, W) x2 -> (B, 1, H, W): lambda1 (1 - SSIM)/2 + lambda2 (|I - I'| +
+    |grad I - grad I'|), averaged over the channels, plus census x census_distance(I, I') where census > 0 (not the
+    paper's)."""
     gi, gr = gradients(image), gradients(recon)
     grad_diff = (gi[0] - gr[0]).abs() + (gi[1] - gr[1]).abs()
     per_pixel = lambda1 * (1 - ssim(image, recon)).clamp(0, 2) / 2 + lambda2 * ((image - recon).abs() + grad_diff)
     per_pixel = per_pixel.mean(1, keepdim=True)
     if census > 0:
         per_pixel = per_pixel + census * census_distance(image, recon)
-    return masked_mean(per_pixel, mask)
+    return per_pixel
+
+
+def data_term(image: torch.Tensor, recon: torch.Tensor, mask: torch.Tensor, *, lambda1: float = 0.8,
+              lambda2: float = 0.1, census: float = 0.0) -> torch.Tensor:
+    """L_data = the mean over mask of data_error(I, I')."""
+    return masked_mean(data_error(image, recon, lambda1=lambda1, lambda2=lambda2, census=census), mask)
 
 
 def smoothness_term(disp: torch.Tensor, image: torch.Tensor) -> torch.Tensor:

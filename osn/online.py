@@ -22,6 +22,7 @@ from .loss import LossWeights, self_supervised_loss
 from .metrics import frame_metrics, to_resolution
 from .network import OpenStereoNet
 from .occlusion import fill_holes, left_right_check
+from .subpixel import subpixel_step
 
 
 @dataclass
@@ -184,6 +185,8 @@ def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
         disp, disp_right = (out[k][0, 0].detach().cpu().numpy() for k in ("disp_left", "disp_right"))
         if cfg.fill_occlusions:      # the map only: the loss and the learning are the same
             disp = fill_holes(disp, left_right_check(disp, disp_right))
+        if cfg.subpixel > 0:         # the map only, as the fill
+            disp = subpixel_step(disp, left, right, radius=cfg.subpixel, w=weights)
         disp, disp_right = to_resolution(disp, (h0, w0)), to_resolution(disp_right, (h0, w0))
         session.frames_seen += 1
         yield FrameResult(index, frame.name, value, parts, frame_metrics(disp, frame), time.perf_counter() - start,

@@ -1,0 +1,42 @@
+"""The map's sub-pixel step (osn's, not the paper's): soft-argmin over the cost's levels, `scale` px apart, puts a
+disparity between two levels only as finely as the softmax's mass is split between them: on the shared Middlebury
+pairs osn's bad-1px errors lie mostly where the ground truth is between two levels, not on one.
+At the network input's size, each pixel's disparity moves to the minimum, within +-radius px, of the loss's own data
+term (osn.loss.data_error) averaged over a window, a parabola through the minimum and its neighbours placing it
+between the candidates. The map only: the loss and the learning are the same."""
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .loss import LossWeights, data_error
+from .warp import warp
+
+STEPS = 3      # candidates on each side of the map's disparity, radius / STEPS px apart
+WINDOW = 11    # px: the data term is averaged over this square window (one pixel's error is noise)
+
+
+def subpixel_step(disp: np.ndarray, left: torch.Tensor, right: torch.Tensor, *, radius: float,
+                  w: LossWeights) -> np.ndarray:
+    """disp (H, W) px at the network input's size, left and right that input, (1, 3, H, W) in [0, 1] -> disp moved
+    by at most radius px. A pixel whose minimum is an end of the search, or beside a candidate that warps from
+    outside the image, keeps its disparity."""
+    image, other, device = left.float(), right.float(), left.device
+    d = torch.from_numpy(np.ascontiguousarray(disp, np.float32))[None, None].to(device)
+    offsets = torch.linspace(-radius, radius, 2 * STEPS + 1, device=device)
+    errors = []
+    with torch.no_grad():
+        for offset in offsets:   # one candidate at a time: a few images' memory at any size
+            recon, inside = warp(other, d + offset, sign=-1)
+            e = data_error(image, recon, lambda1=w.lambda1, lambda2=w.lambda2, census=w.census)
+            e = F.avg_pool2d(e, WINDOW, 1, WINDOW // 2, count_include_pad=False)
+            errors.append(e.masked_fill(inside == 0, float("inf"))[0, 0])
+        e = torch.stack(errors)                                               # (2 STEPS + 1, H, W)
+        k = e.argmin(0).clamp(1, 2 * STEPS - 1)[None]
+        e0, before, after = (e.gather(0, k + i)[0] for i in (0, -1, 1))
+        curvature = before - 2 * e0 + after
+        inner = (e0 < before) & (e0 <= after) & torch.isfinite(curvature) & (curvature > 0)
+        shift = (0.5 * (before - after) / curvature.clamp_min(1e-12)).clamp(-0.5, 0.5)
+        moved = d[0, 0] + offsets[k[0]] + shift * (offsets[1] - offsets[0])
+        return torch.where(inner, moved, d[0, 0]).cpu().numpy()

@@ -1,0 +1,39 @@
+"""The map's sub-pixel step (osn.subpixel): it finds a disparity between the candidates, and moves no further than
+its radius."""
+import cv2
+import numpy as np
+import torch
+
+from osn import Config
+from osn.loss import LossWeights
+from osn.subpixel import subpixel_step
+
+W = LossWeights.of(Config())
+
+
+def pair(disparity: float, height: int = 48, width: int = 96):
+    """A smooth random texture seen at a constant disparity: left(x) = right(x - disparity), both (1, 3, H, W)."""
+    texture = cv2.GaussianBlur(np.random.default_rng(0).random((height, width + 16, 3)).astype(np.float32), (0, 0), 1.5)
+    texture = (texture - texture.min()) / np.ptp(texture)
+    xs = np.arange(width, dtype=np.float32)[None].repeat(height, 0)
+    ys = np.arange(height, dtype=np.float32)[:, None].repeat(width, 1)
+    left = cv2.remap(texture, xs + 8, ys, cv2.INTER_LINEAR)
+    right = cv2.remap(texture, xs + 8 + disparity, ys, cv2.INTER_LINEAR)
+    return [torch.from_numpy(a).permute(2, 0, 1)[None] for a in (left, right)]
+
+
+def test_the_step_finds_a_disparity_between_the_candidates_from_either_side():
+    left, right = pair(5.3)
+    inner = (slice(8, -8), slice(16, -8))                       # away from the borders and the warp's edge
+    for start in (5.0, 5.6, 4.7):
+        moved = subpixel_step(np.full((48, 96), start, np.float32), left, right, radius=1.0, w=W)
+        error = np.abs(moved[inner] - 5.3)                      # it was 0.3 or 0.6 px off everywhere
+        assert error.mean() < 0.04 and error.max() < 0.1, start
+
+
+def test_the_step_moves_no_further_than_its_radius_and_leaves_a_minimum_beyond_it():
+    left, right = pair(5.3)
+    start = np.full((48, 96), 8.3, np.float32)                  # 3 px off: the minimum is the search's end
+    moved = subpixel_step(start, left, right, radius=1.0, w=W)
+    assert np.abs(moved - start).max() <= 1.0 + 1e-6
+    assert np.mean(moved == start) > 0.95
