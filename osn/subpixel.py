@@ -1,6 +1,6 @@
 """The map's sub-pixel step (osn's, not the paper's): soft-argmin over the cost's levels, `scale` px apart, puts a
-disparity between two levels only as finely as the softmax's mass is split between them: on the shared Middlebury
-pairs osn's bad-1px errors lie mostly where the ground truth is between two levels, not on one.
+disparity between two levels only as finely as the softmax's mass is split between them (on the shared Middlebury
+venus, osn's bad-1px errors lie mostly where the ground truth is between two levels, few where it is on one).
 At the network input's size, each pixel's disparity moves to the minimum, within +-radius px, of the loss's own data
 term (osn.loss.data_error) averaged over a window, a parabola through the minimum and its neighbours placing it
 between the candidates. The map only: the loss and the learning are the same."""

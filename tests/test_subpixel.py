@@ -13,7 +13,8 @@ W = LossWeights.of(Config())
 
 def pair(disparity: float, height: int = 48, width: int = 96):
     """A smooth random texture seen at a constant disparity: left(x) = right(x - disparity), both (1, 3, H, W)."""
-    texture = cv2.GaussianBlur(np.random.default_rng(0).random((height, width + 16, 3)).astype(np.float32), (0, 0), 1.5)
+    noise = np.random.default_rng(0).random((height, width + 16, 3)).astype(np.float32)
+    texture = cv2.GaussianBlur(noise, (0, 0), 1.5)
     texture = (texture - texture.min()) / np.ptp(texture)
     xs = np.arange(width, dtype=np.float32)[None].repeat(height, 0)
     ys = np.arange(height, dtype=np.float32)[:, None].repeat(width, 1)
