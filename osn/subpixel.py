@@ -22,14 +22,13 @@ def subpixel_step(disp: np.ndarray, left: torch.Tensor, right: torch.Tensor, *, 
     """disp (H, W) px at the network input's size, left and right that input, (1, 3, H, W) in [0, 1] -> disp moved
     by at most radius px. A pixel whose minimum is an end of the search, or beside a candidate that warps from
     outside the image, keeps its disparity."""
-    image, other, device = left.float(), right.float(), left.device
-    d = torch.from_numpy(np.ascontiguousarray(disp, np.float32))[None, None].to(device)
-    offsets = torch.linspace(-radius, radius, 2 * STEPS + 1, device=device)
+    d = torch.from_numpy(np.ascontiguousarray(disp, np.float32)).to(left.device)          # (H, W)
+    offsets = torch.linspace(-radius, radius, 2 * STEPS + 1, device=left.device)
     errors = []
     with torch.no_grad():
         for offset in offsets:   # one candidate at a time: a few images' memory at any size
-            recon, inside = warp(other, d + offset, sign=-1)
-            e = data_error(image, recon, lambda1=w.lambda1, lambda2=w.lambda2, census=w.census)
+            recon, inside = warp(right, (d + offset)[None, None], sign=-1)
+            e = data_error(left, recon, lambda1=w.lambda1, lambda2=w.lambda2, census=w.census)
             e = F.avg_pool2d(e, WINDOW, 1, WINDOW // 2, count_include_pad=False)
             errors.append(e.masked_fill(inside == 0, float("inf"))[0, 0])
         e = torch.stack(errors)                                               # (2 STEPS + 1, H, W)
@@ -38,5 +37,5 @@ def subpixel_step(disp: np.ndarray, left: torch.Tensor, right: torch.Tensor, *, 
         curvature = before - 2 * e0 + after
         inner = (e0 < before) & (e0 <= after) & torch.isfinite(curvature) & (curvature > 0)
         shift = (0.5 * (before - after) / curvature.clamp_min(1e-12)).clamp(-0.5, 0.5)
-        moved = d[0, 0] + offsets[k[0]] + shift * (offsets[1] - offsets[0])
-        return torch.where(inner, moved, d[0, 0]).cpu().numpy()
+        moved = d + offsets[k[0]] + shift * (offsets[1] - offsets[0])
+        return torch.where(inner, moved, d).cpu().numpy()
