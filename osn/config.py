@@ -31,7 +31,7 @@ class Config:
     # the prediction
     upsample_guide: float = 20.0    # osn: upsampler's cell logits minus this x their warping error (edge side); 0: off
     fill_occlusions: bool = True    # osn: the map's pixels failing the left-right check filled from the background
-    subpixel: float = 0.0           # opt-in: each of the map's disparities to the data term's minimum within this
+    subpixel: float = 1.0           # osn: each of the map's disparities to the data term's minimum within this
                                     # many px of the input (osn.subpixel), between the cost's levels; 0: off
     # the loss (§4.2)
     mu: float = 0.05                # §4.2: weight of the regularization term
@@ -128,8 +128,8 @@ ARCHITECTURE = ("features", "feature_layers", "scale", "match_channels", "lstm",
 # The two methods every notebook runs: the paper's (§3-§5 as written; where it is silent, the plainest choice of
 # the works it builds on) and osn's defaults. Each sets the same fields, those where they differ.
 METHODS = {
-    "paper": dict(upsample="bilinear", upsample_guide=0.0, fill_occlusions=False, census=0.0, loss_scales=1,
-                  loss_scales_kept=1, matching_prior=0.0, lr=1e-3, rms_momentum=0.0),
+    "paper": dict(upsample="bilinear", upsample_guide=0.0, fill_occlusions=False, subpixel=0.0, census=0.0,
+                  loss_scales=1, loss_scales_kept=1, matching_prior=0.0, lr=1e-3, rms_momentum=0.0),
 }
 METHODS["osn"] = {name: getattr(Config(), name) for name in METHODS["paper"]}
 # osn's additions in the order of the fields above: (the fields each sets to osn's value, the scenes it was chosen on,
@@ -138,6 +138,7 @@ EARLY = ("Motorcycle", "Art", "Rocks1")
 ADDITIONS = {
     "guided convex upsampler": (("upsample", "upsample_guide"), EARLY + ("Teddy", "Books")),
     "occlusion fill": (("fill_occlusions",), ("Art",)),
+    "sub-pixel step": (("subpixel",), ("venus", "A-0032-0006", "dmb-0")),
     "census": (("census",), ("Art", "Books", "Cones", "Laundry", "Moebius", "Motorcycle", "Plastic", "Reindeer",
                              "Rocks1", "Teddy", "tsukuba", "venus", "random dots")),
     "pyramid": (("loss_scales", "loss_scales_kept"), EARLY),

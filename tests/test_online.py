@@ -237,8 +237,8 @@ def test_the_matching_prior_fades_out_over_startup_frames_and_never_with_0():
 def test_the_subpixel_step_changes_the_map_only_and_by_at_most_its_radius():
     """subpixel is the map's post-processing, as the fill: the same losses frame by frame, the map within its radius
     of the one without it, and moved."""
-    plain = list(run_online(Session.create(CFG), video(6)))
-    stepped = list(run_online(Session.create(CFG.replace(subpixel=1.0)), video(6)))
+    plain = list(run_online(Session.create(CFG.replace(subpixel=0.0)), video(6)))
+    stepped = list(run_online(Session.create(CFG), video(6)))                           # the default steps, 1 px
     assert [r.loss for r in plain] == [r.loss for r in stepped]
     for a, b in zip(plain, stepped):
         assert np.abs(b.disp - a.disp).max() <= 1.0 + 1e-5 and np.array_equal(b.disp_right, a.disp_right)
@@ -249,8 +249,8 @@ def test_filling_occlusions_changes_the_map_only_where_the_left_right_check_fail
     """fill_occlusions is the map's post-processing: the same losses frame by frame; the filled map is the plain
     one where its left and right maps agree, and elsewhere a value of an agreeing pixel of its row."""
     from osn.occlusion import left_right_check
-    plain = list(run_online(Session.create(CFG.replace(fill_occlusions=False)), video(6)))
-    filled = list(run_online(Session.create(CFG), video(6)))                           # the default fills
+    plain = list(run_online(Session.create(CFG.replace(fill_occlusions=False, subpixel=0.0)), video(6)))
+    filled = list(run_online(Session.create(CFG.replace(subpixel=0.0)), video(6)))     # the default fills
     assert [r.loss for r in plain] == [r.loss for r in filled]
     assert plain[0].disp.shape == (CFG.height, CFG.width)        # the frames are the network's size: no resize
     for a, b in zip(plain, filled):
