@@ -68,7 +68,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     for name, kind in SHORTCUTS.items():
         run.add_argument(f"--{name}", type=kind, metavar=kind.__name__.upper(), help=f"-p {name} VALUE")
     run.add_argument("--jobs", type=int, default=1, metavar="N",
-                     help="notebooks at once, each in a process (1); with N > 1 none may read another's outputs "
+                     help="notebooks at once, each in a process (1) with the CPU's cores shared among them (torch's "
+                     "threads; OMP_NUM_THREADS, where set, instead); with N > 1 none may read another's outputs "
                      "(such as a checkpoint that the prime notebook writes)")
     run.add_argument("--out", default="out/report", metavar="DIR",
                      help="output folder: DIR/<notebook>/ (its out_dir), DIR/<notebook>.ipynb (out/report)")
@@ -191,8 +192,10 @@ def run(args, folder: Path) -> bool:
     parameters = notebook_parameters(args, names)
     folder = folder.resolve()                                  # the notebooks run in notebooks/
     folder.mkdir(parents=True, exist_ok=True)
-    record = {"command": command_line(args), **provenance(), "preset": args.preset or "cpu"}
-    errors = execute_all(names, folder, parameters, jobs=args.jobs, quiet=args.quiet)
+    threads = int(os.environ.get("OMP_NUM_THREADS") or max(1, (os.cpu_count() or 1) // args.jobs))
+    record = {"command": command_line(args), **provenance(), "preset": args.preset or "cpu",
+              "threads per notebook": threads}
+    errors = execute_all(names, folder, parameters, jobs=args.jobs, threads=threads, quiet=args.quiet)
     runs = {name: {"error": errors[name], **{k: record[k] for k in ("command", "commit", "dirty", "date")}}
             for name in names}
     earlier = (read_json(folder / RECORD) or {}).get("notebooks", {}) if (folder / RECORD).is_file() else {}
@@ -202,14 +205,16 @@ def run(args, folder: Path) -> bool:
     return speed_ok and not any(errors.values())
 
 
-def execute_all(names: list[str], folder: Path, parameters: dict, *, jobs: int, quiet: bool) -> dict:
-    """Each notebook in a process of its own, `jobs` at once; name -> None, or its error as one line."""
+def execute_all(names: list[str], folder: Path, parameters: dict, *, jobs: int, threads: int, quiet: bool) -> dict:
+    """Each notebook in a process of its own, `jobs` at once, its kernel's torch at `threads` threads (so many jobs
+    on so few cores would otherwise each take them all, and contend); name -> None, or its error as one line."""
     errors = {}
     spawn = multiprocessing.get_context("spawn")
     with concurrent.futures.ProcessPoolExecutor(jobs, mp_context=spawn) as pool:
         bars = {name: None if quiet else {"desc": name, "leave": True, **({"position": i} if jobs > 1 else {})}
                 for i, name in enumerate(names)}
-        futures = {pool.submit(execute, name, folder, parameters[name], bar=bars[name]): name for name in names}
+        futures = {pool.submit(execute, name, folder, parameters[name], threads=threads, bar=bars[name]): name
+                   for name in names}
         for future in concurrent.futures.as_completed(futures):
             name = futures[future]
             try:
@@ -221,12 +226,13 @@ def execute_all(names: list[str], folder: Path, parameters: dict, *, jobs: int, 
     return {name: errors[name] for name in names}
 
 
-def execute(name: str, folder: Path, parameters: dict, *, bar: dict | None) -> str | None:
+def execute(name: str, folder: Path, parameters: dict, *, threads: int, bar: dict | None) -> str | None:
     """Run notebooks/<name>.ipynb into folder/<name>.ipynb with out_dir folder/<name>, as tests/test_notebooks.py
-    does; None, or its error as one line."""
+    does, its kernel's torch at `threads` threads; None, or its error as one line."""
     import papermill
 
-    os.environ["MPLBACKEND"] = "agg"                           # the kernel inherits it: figures are only saved
+    os.environ["MPLBACKEND"] = "agg"                           # the kernel inherits these: figures are only saved
+    os.environ["OMP_NUM_THREADS"] = str(threads)
     for stale in (folder / name / "metrics.json", folder / f"{name}.ipynb"):   # write_metrics adds to what is there
         stale.unlink(missing_ok=True)
     try:
@@ -424,6 +430,7 @@ def header(folder: Path, record: dict, results: list[Result], to: Path) -> str:
             f"notebook's output (its metrics.json) or a speed benchmark's (its JSON).\n\n"
             + facts({"commit": commit_of(record) or code("unknown"),
                      "date": record.get("date"), "preset": presets, "device": devices,
+                     "threads per notebook": record.get("threads per notebook"),
                      **(record.get("machine") or machine())})
             + "\n" + markdown(runs))
 

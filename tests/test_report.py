@@ -255,3 +255,22 @@ def test_a_folder_filled_by_two_runs_reports_both(run, tmp_path):
     assert "--notebooks sceneflow " in record[FAILED]["command"]
     text = to.read_text()
     assert "**Failed**" not in text and all(f"Notebook `{name}`;" in text for name in [*RAN, FAILED])
+
+
+def test_each_notebooks_kernel_runs_torch_at_the_threads_it_is_given(tmp_path, monkeypatch):
+    """--jobs N on C cores gives each notebook's kernel C // N of torch's threads (else N kernels each take all C
+    and contend): execute passes them on to the kernel."""
+    import nbformat
+    notebook = nbformat.v4.new_notebook(cells=[
+        nbformat.v4.new_code_cell('out_dir = ""', metadata={"tags": ["parameters"]}),
+        nbformat.v4.new_code_cell("import pathlib, torch\n"
+                                  "pathlib.Path(out_dir).mkdir()\n"
+                                  "(pathlib.Path(out_dir) / 'threads').write_text(str(torch.get_num_threads()))")],
+        metadata={"kernelspec": {"name": "python3", "language": "python", "display_name": "Python 3"}})
+    nbformat.write(notebook, tmp_path / "threads.ipynb")
+    monkeypatch.setattr(report, "NOTEBOOKS", tmp_path)
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)            # restored after the test: execute sets it
+    for threads in (1, 2):
+        (tmp_path / f"run{threads}").mkdir()
+        assert report.execute("threads", tmp_path / f"run{threads}", {}, threads=threads, bar=None) is None
+        assert (tmp_path / f"run{threads}" / "threads" / "threads").read_text() == str(threads)
