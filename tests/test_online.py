@@ -200,14 +200,13 @@ def test_learning_happens_on_a_random_dot_video():
     pixels, the ones the photometric loss can learn (measured 2026-12-14 with the upsampler's guide: EPE 6.0 px over
     the first 5 frames, 0.98 px over the last 10; 1.64 px over all pixels). The paper's data term, as the random-dot
     notebook runs it: with the census part (osn's default) the same run ends at 3.8 px (2026-12-17).
-    Of the video's seeds 0-7 the bar holds at this one only: the same run ends at 2.83 / 5.39 / 3.56 / 1.10 /
-    3.93 / 3.07 / 3.05 / 2.41 px at seeds 0-7 (2026-12-24, AMD EPYC, with the sub-pixel step; without it 2.83 / 5.38
-    / 3.57 / 1.12 / 3.96 / 3.09 / 3.06 / 2.44). Once the matching prior has faded
-    (update 100) the cost's logits can sharpen on a wrong disparity, where the photometric gradient through the
-    saturated soft-argmin is small (seed 5: their spread over d is 12 over frames 100-109, 67 over frames 120-129;
-    EPE 2.6 then 6.5 px; the Match-Net's activations grow 8x over frames 110-122, its weights' norm by < 0.1 %).
-    With the prior never faded, seeds 4 and 5 end at 2.26 and 1.14 px. A change that fails here may have moved
-    this run onto that path: run other seeds."""
+    Of the video's seeds 0-7 the bar holds at this one only: the same run ends at 2.83 / 5.39 / 3.56 / 1.10 / 3.93 /
+    3.07 / 3.05 / 2.41 px at seeds 0-7 (2026-12-24, AMD EPYC, with the sub-pixel step; without it 2.83 / 5.38 / 3.57
+    / 1.12 / 3.96 / 3.09 / 3.06 / 2.44). Once the matching prior has faded (update 100) the cost's logits can
+    sharpen on a wrong disparity, where the photometric gradient through the saturated soft-argmin is small (seed 5:
+    their spread over d is 12 over frames 100-109, 67 over frames 120-129; EPE 2.6 then 6.5 px; the Match-Net's
+    activations grow 8x over frames 110-122, its weights' norm by < 0.1 %). With the prior never faded, seeds 4 and
+    5 end at 2.26 and 1.14 px. A change that fails here may have moved this run onto that path: run other seeds."""
     cfg = Config(height=64, width=128, max_disp=24, census=0.0)
     epe = [r.metrics["epe_noc"] for r in run_online(Session.create(cfg), random_dot(frames=120, height=64, width=128,
                                                                                       max_disp=24, seed=3))]
