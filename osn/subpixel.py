@@ -26,7 +26,9 @@ def subpixel_step(disp: np.ndarray, left: torch.Tensor, right: torch.Tensor, *, 
     offsets = torch.linspace(-radius, radius, 2 * STEPS + 1, device=left.device)
     errors = []
     with torch.no_grad():
-        for offset in offsets:   # one candidate at a time: a few images' memory at any size
+        # one candidate at a time: a few images' memory at any size, and in cache (all 7 in one batch through
+        # warp's K disparities: the same output bit for bit, 1.4x slower at 256x320 on one thread)
+        for offset in offsets:
             recon, inside = warp(right, (d + offset)[None, None], sign=-1)
             e = data_error(left, recon, lambda1=w.lambda1, lambda2=w.lambda2, census=w.census)
             e = F.avg_pool2d(e, WINDOW, 1, WINDOW // 2, count_include_pad=False)
