@@ -33,6 +33,8 @@ class Config:
     fill_occlusions: bool = True    # osn: the map's pixels failing the left-right check filled from the background
     subpixel: float = 1.0           # osn: each of the map's disparities to the data term's minimum within this
                                     # many px of the input (osn.subpixel), between the cost's levels; 0: off
+    subpixel_size: float = 1.0      # opt-in: the step at the frame's size, kept between the input's and this many
+                                    # times it each way, where the views have more detail (docs/design.md)
     # the loss (§4.2)
     mu: float = 0.05                # §4.2: weight of the regularization term
     lambda1: float = 0.8            # §4.2: SSIM weight
@@ -78,6 +80,8 @@ class Config:
             value, strict = getattr(self, name), name in positive
             if not (0 < value < float("inf") if strict else 0 <= value < float("inf")):
                 raise UsageError(f"{name} {value}: must be finite and {'above' if strict else 'at least'} 0")
+        if not 1 <= self.subpixel_size < float("inf"):
+            raise UsageError(f"subpixel_size {self.subpixel_size}: must be finite and at least 1 (the input's size)")
         if self.max_disp is not None and not self.max_disp > 0:
             raise UsageError(f"max_disp {self.max_disp}: must be positive")
         for name in ("rms_momentum", "rms_decay"):

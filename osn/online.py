@@ -22,7 +22,7 @@ from .loss import LossWeights, self_supervised_loss
 from .metrics import frame_metrics, to_resolution
 from .network import OpenStereoNet
 from .occlusion import fill_holes, left_right_check
-from .subpixel import subpixel_step
+from .subpixel import step_map
 
 
 @dataclass
@@ -186,7 +186,8 @@ def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
         if cfg.fill_occlusions:      # the map only: the loss and the learning are the same
             disp = fill_holes(disp, left_right_check(disp, disp_right))
         if cfg.subpixel > 0:         # the map only, as the fill
-            disp = subpixel_step(disp, left, right, radius=cfg.subpixel, w=weights)
+            disp = step_map(disp, (left, right), (frame.left, frame.right), radius=cfg.subpixel,
+                            most=cfg.subpixel_size, w=weights)
         disp, disp_right = to_resolution(disp, (h0, w0)), to_resolution(disp_right, (h0, w0))
         session.frames_seen += 1
         yield FrameResult(index, frame.name, value, parts, frame_metrics(disp, frame), time.perf_counter() - start,
