@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from .config import Config
-from .data.frame import resize_image
+from .data.frame import to_tensor
 from .loss import LossWeights, self_supervised_loss
 from .metrics import frame_metrics, to_resolution
 from .network import OpenStereoNet
@@ -135,8 +135,7 @@ def network_max_disp(cfg: Config, image_width: int) -> int:
 
 def to_input(image: np.ndarray, cfg: Config) -> torch.Tensor:
     """(H, W, 3) float image -> (1, 3, cfg.height, cfg.width) tensor on cfg.device."""
-    image = resize_image(image, cfg.height, cfg.width)
-    return torch.from_numpy(np.ascontiguousarray(image, dtype=np.float32)).permute(2, 0, 1)[None].to(cfg.device)
+    return to_tensor(image, cfg.height, cfg.width, cfg.device)
 
 
 def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:

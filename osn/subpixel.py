@@ -11,7 +11,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .data.frame import resize_image
+from .data.frame import to_tensor
 from .loss import LossWeights, data_error
 from .metrics import to_resolution
 from .warp import warp
@@ -28,8 +28,7 @@ def step_map(disp: np.ndarray, inputs: tuple[torch.Tensor, torch.Tensor], views:
     (h, wi), frame = disp.shape, views[0].shape[:2]
     size = tuple(min(max(n0, n), round(most * n)) for n0, n in zip(frame, (h, wi)))
     if size != (h, wi):
-        inputs = [torch.from_numpy(np.ascontiguousarray(resize_image(v, *size), np.float32)).permute(2, 0, 1)[None]
-                  .to(inputs[0].device) for v in views]
+        inputs = [to_tensor(v, *size, inputs[0].device) for v in views]
     return subpixel_step(to_resolution(disp, size), *inputs, radius=radius * size[1] / wi, w=w)
 
 

@@ -7,6 +7,7 @@ from typing import Callable, Iterator
 
 import cv2
 import numpy as np
+import torch
 
 
 @dataclass
@@ -30,6 +31,12 @@ def resize_image(image: np.ndarray, height: int, width: int) -> np.ndarray:
     h, w = image.shape[:2]
     interp = cv2.INTER_AREA if height <= h and width <= w else cv2.INTER_LINEAR
     return cv2.resize(image, (width, height), interpolation=interp)
+
+
+def to_tensor(image: np.ndarray, height: int, width: int, device) -> torch.Tensor:
+    """(H, W, 3) float image -> (1, 3, height, width) float32 tensor on device, resized by resize_image."""
+    image = resize_image(image, height, width)
+    return torch.from_numpy(np.ascontiguousarray(image, dtype=np.float32)).permute(2, 0, 1)[None].to(device)
 
 
 def resize_frame(frame: Frame, height: int, width: int) -> Frame:
