@@ -33,8 +33,9 @@ class Config:
     fill_occlusions: bool = True    # osn: the map's pixels failing the left-right check filled from the background
     subpixel: float = 1.0           # osn: each of the map's disparities to the data term's minimum within this
                                     # many px of the input (osn.subpixel), between the cost's levels; 0: off
-    subpixel_size: float = 1.0      # opt-in: the step at the frame's size, kept between the input's and this many
-                                    # times it each way, where the views have more detail (docs/design.md)
+    subpixel_size: float = 2.0      # osn: the step at the frame's size, kept between the input's and this many
+                                    # times it each way, where the views have more detail (docs/design.md); 1: at the
+                                    # input's
     # the loss (§4.2)
     mu: float = 0.05                # §4.2: weight of the regularization term
     lambda1: float = 0.8            # §4.2: SSIM weight

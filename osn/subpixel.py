@@ -1,10 +1,10 @@
 """The map's sub-pixel step (osn's, not the paper's): soft-argmin over the cost's levels, `scale` px apart, puts a
 disparity between two levels only as finely as the softmax's mass is split between them (on the shared Middlebury
 venus, osn's bad-1px errors lie mostly where the ground truth is between two levels, few where it is on one).
-At the network input's size (or, opt-in, up to the frame's), each pixel's disparity moves to the minimum, within
-+-radius px of the input, of the loss's own data term (osn.loss.data_error) averaged over a window, a parabola through
-the minimum and its neighbours placing it between the candidates. The map only: the loss and the learning are the
-same."""
+At the frame's size (kept between the network input's and Config.subpixel_size times it), each pixel's disparity
+moves to the minimum, within +-radius px of the input, of the loss's own data term (osn.loss.data_error) averaged
+over a window of WINDOW px of the input (the same part of the scene at any size), a parabola through the minimum and
+its neighbours placing it between the candidates. The map only: the loss and the learning are the same."""
 from __future__ import annotations
 
 import numpy as np
@@ -17,26 +17,28 @@ from .metrics import to_resolution
 from .warp import warp
 
 STEPS = 3      # candidates on each side of the map's disparity, radius / STEPS px apart
-WINDOW = 11    # px: the data term is averaged over this square window (one pixel's error is noise)
+WINDOW = 11    # px of the input: the data term is averaged over this square window (one pixel's error is noise)
 
 
 def step_map(disp: np.ndarray, inputs: tuple[torch.Tensor, torch.Tensor], views: tuple[np.ndarray, np.ndarray], *,
              radius: float, most: float, w: LossWeights) -> np.ndarray:
     """disp (h, w) px at the network input's size, inputs that input ((1, 3, h, w) tensors), views the frame's
     ((H, W, 3) in [0, 1]) -> disp stepped by subpixel_step at the frame's size clamped between the input's and
-    `most` times it each way (the frame's views resized there), radius px of the input; at that size."""
+    `most` times it each way (the frame's views resized there), radius and WINDOW px of the input; at that size."""
     (h, wi), frame = disp.shape, views[0].shape[:2]
     size = tuple(min(max(n0, n), round(most * n)) for n0, n in zip(frame, (h, wi)))
     if size != (h, wi):
         inputs = [to_tensor(v, *size, inputs[0].device) for v in views]
-    return subpixel_step(to_resolution(disp, size), *inputs, radius=radius * size[1] / wi, w=w)
+    f = size[1] / wi
+    return subpixel_step(to_resolution(disp, size), *inputs, radius=radius * f, w=w,
+                         window=2 * round((WINDOW * f - 1) / 2) + 1)       # the odd window nearest WINDOW x f
 
 
 def subpixel_step(disp: np.ndarray, left: torch.Tensor, right: torch.Tensor, *, radius: float,
-                  w: LossWeights) -> np.ndarray:
-    """disp (H, W) px, left and right the views at that size, (1, 3, H, W) in [0, 1] -> disp moved
-    by at most radius px. A pixel whose minimum is an end of the search, or beside a candidate that warps from
-    outside the image, keeps its disparity."""
+                  w: LossWeights, window: int = WINDOW) -> np.ndarray:
+    """disp (H, W) px, left and right the views at that size, (1, 3, H, W) in [0, 1] -> disp moved by at most
+    radius px, the data term averaged over a window x window square. A pixel whose minimum is an end of the search,
+    or beside a candidate that warps from outside the image, keeps its disparity."""
     d = torch.from_numpy(np.ascontiguousarray(disp, np.float32)).to(left.device)          # (H, W)
     offsets = torch.linspace(-radius, radius, 2 * STEPS + 1, device=left.device)
     errors = []
@@ -46,7 +48,7 @@ def subpixel_step(disp: np.ndarray, left: torch.Tensor, right: torch.Tensor, *, 
         for offset in offsets:
             recon, inside = warp(right, (d + offset)[None, None], sign=-1)
             e = data_error(left, recon, lambda1=w.lambda1, lambda2=w.lambda2, census=w.census)
-            e = F.avg_pool2d(e, WINDOW, 1, WINDOW // 2, count_include_pad=False)
+            e = F.avg_pool2d(e, window, 1, window // 2, count_include_pad=False)
             errors.append(e.masked_fill(inside == 0, float("inf"))[0, 0])
         e = torch.stack(errors)                                               # (2 STEPS + 1, H, W)
         k = e.argmin(0).clamp(1, 2 * STEPS - 1)[None]

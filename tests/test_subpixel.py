@@ -1,11 +1,12 @@
 """The map's sub-pixel step (osn.subpixel): it finds a disparity between the candidates, moves no further than its
-radius, and (opt-in) runs at the frame's size with its radius in px of the input."""
+radius, and runs at the frame's size with its radius and window in px of the input."""
 import cv2
 import numpy as np
 import torch
 
 from osn import Config
 from osn.loss import LossWeights
+from osn.metrics import to_resolution
 from osn.subpixel import step_map, subpixel_step
 
 W = LossWeights.of(Config())
@@ -40,10 +41,11 @@ def test_the_step_moves_no_further_than_its_radius_and_leaves_a_minimum_beyond_i
     assert np.mean(moved == start) > 0.95
 
 
-def test_the_step_at_the_frames_size_takes_its_radius_in_px_of_the_input_and_keeps_the_inputs_size_by_default():
+def test_the_step_at_the_frames_size_takes_its_radius_and_window_in_px_of_the_input_and_at_most_1_the_inputs():
     """A frame twice the input's size. most 2: the map comes back at the frame's size, found to 0.15 px from 1.5
-    frame px off (within the radius, 1 input px = 2 frame px; a radius in frame px leaves it 1.5 px off). most 1:
-    the step at the input's size on the input's views, the frame's unused."""
+    frame px off (within the radius, 1 input px = 2 frame px; a radius in frame px leaves it 1.5 px off), the data
+    term averaged over the same part of the scene (a window of 21 frame px, not 11). most 1: the step at the input's
+    size on the input's views, the frame's unused."""
     left, right = pair(5.3)                                                 # the frame, (1, 3, 48, 96)
     views = [v[0].permute(1, 2, 0).numpy() for v in (left, right)]
     inputs = [torch.nn.functional.interpolate(v, size=(24, 48), mode="area") for v in (left, right)]
@@ -54,5 +56,8 @@ def test_the_step_at_the_frames_size_takes_its_radius_in_px_of_the_input_and_kee
         assert moved.shape == (48, 96)
         error = np.abs(moved[inner] - 5.3)
         assert error.mean() < 0.08 and error.max() < 0.15, start     # candidates 2/3 frame px apart
+        frame_disp = to_resolution(disp, (48, 96))
+        assert np.array_equal(moved, subpixel_step(frame_disp, left, right, radius=2.0, w=W, window=21))
+        assert not np.array_equal(moved, subpixel_step(frame_disp, left, right, radius=2.0, w=W))
         kept = step_map(disp, inputs, [v * 0 for v in views], radius=1.0, most=1.0, w=W)
         assert np.array_equal(kept, subpixel_step(disp, *inputs, radius=1.0, w=W))
