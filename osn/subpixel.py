@@ -48,7 +48,10 @@ def subpixel_step(disp: np.ndarray, left: torch.Tensor, right: torch.Tensor, *, 
         for offset in offsets:
             recon, inside = warp(right, (d + offset)[None, None], sign=-1)
             e = data_error(left, recon, lambda1=w.lambda1, lambda2=w.lambda2, census=w.census)
-            e = F.avg_pool2d(e, window, 1, window // 2, count_include_pad=False)
+            # the window's mean as the mean of its rows' means (equal to float rounding; a 2D pool costs window^2 a
+            # pixel: 5x slower at 21 px, 375x1024, one thread)
+            e = F.avg_pool2d(e, (1, window), 1, (0, window // 2), count_include_pad=False)
+            e = F.avg_pool2d(e, (window, 1), 1, (window // 2, 0), count_include_pad=False)
             errors.append(e.masked_fill(inside == 0, float("inf"))[0, 0])
         e = torch.stack(errors)                                               # (2 STEPS + 1, H, W)
         k = e.argmin(0).clamp(1, 2 * STEPS - 1)[None]
