@@ -31,6 +31,8 @@ class Config:
     # the prediction
     upsample_guide: float = 20.0    # osn: upsampler's cell logits minus this x their warping error (edge side); 0: off
     fill_occlusions: bool = True    # osn: the map's pixels failing the left-right check filled from the background
+    median: str = "none"            # opt-in: the map's disparities to their neighbours' weighted median, by distance
+                                    # and colour (osn.median, FCVF's): at the pixels the fill set (filled), all, none
     subpixel: float = 1.0           # osn: each of the map's disparities to the data term's minimum within this
                                     # many px of the input (osn.subpixel), between the cost's levels; 0: off
     subpixel_size: float = 2.0      # osn: the step at the frame's size, kept between the input's and this many
@@ -71,6 +73,8 @@ class Config:
         self.schedule()
         if self.upsample not in ("convex", "bilinear"):
             raise UsageError(f"upsample {self.upsample!r}: expected convex or bilinear")
+        if self.median not in ("none", "filled", "all") or self.median == "filled" and not self.fill_occlusions:
+            raise UsageError(f"median {self.median!r}: expected none, all or filled (with fill_occlusions)")
         if not self.loss_scales_kept >= 1:
             raise UsageError(f"loss_scales_kept {self.loss_scales_kept}: at least 1 level stays")
         positive = ("height", "width", "features", "feature_layers", "scale", "match_channels", "lstm_kernel",

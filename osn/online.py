@@ -19,6 +19,7 @@ import torch
 from .config import Config
 from .data.frame import to_tensor
 from .loss import LossWeights, self_supervised_loss
+from .median import weighted_median
 from .metrics import frame_metrics, to_resolution
 from .network import OpenStereoNet
 from .occlusion import fill_holes, left_right_check
@@ -183,7 +184,10 @@ def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
             status = f"{status} {block}" if status == "updated" else status
         disp, disp_right = (out[k][0, 0].detach().cpu().numpy() for k in ("disp_left", "disp_right"))
         if cfg.fill_occlusions:      # the map only: the loss and the learning are the same
-            disp = fill_holes(disp, left_right_check(disp, disp_right))
+            agree = left_right_check(disp, disp_right)
+            disp = fill_holes(disp, agree)
+        if cfg.median != "none":     # the map only, as the fill
+            disp = weighted_median(disp, left, where=None if cfg.median == "all" else ~agree)
         if cfg.subpixel > 0:         # the map only, as the fill
             disp = step_map(disp, (left, right), (frame.left, frame.right), radius=cfg.subpixel,
                             most=cfg.subpixel_size, w=weights)
