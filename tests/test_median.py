@@ -3,8 +3,8 @@ the image's while leaving a map that follows the image's regions as it is."""
 import math
 
 import numpy as np
-import torch
 
+from osn.data.frame import to_tensor
 from osn.median import SIGMA_COLOR, SIGMA_SPACE, weighted_median
 
 
@@ -28,7 +28,7 @@ def direct(disp, image, radius):
 
 
 def tensor(image):
-    return torch.from_numpy(np.ascontiguousarray(image, np.float32)).permute(2, 0, 1)[None]
+    return to_tensor(image, *image.shape[:2], "cpu")                   # the image as the network's input, unresized
 
 
 def test_the_weighted_median_is_the_definitions_at_every_pixel_the_border_included():
