@@ -31,8 +31,8 @@ class Config:
     # the prediction
     upsample_guide: float = 20.0    # osn: upsampler's cell logits minus this x their warping error (edge side); 0: off
     fill_occlusions: bool = True    # osn: the map's pixels failing the left-right check filled from the background
-    median: str = "none"            # opt-in: the map's disparities to their neighbours' weighted median, by distance
-                                    # and colour (osn.median, FCVF's): at the pixels the fill set (filled), all, none
+    median: str = "failed"          # osn: the map's disparities to their neighbours' weighted median, by distance and
+                                    # colour (osn.median, FCVF's): where the left-right check fails (failed), all, none
     subpixel: float = 1.0           # osn: each of the map's disparities to the data term's minimum within this
                                     # many px of the input (osn.subpixel), between the cost's levels; 0: off
     subpixel_size: float = 2.0      # osn: the step at the frame's size, kept between the input's and this many
@@ -73,8 +73,8 @@ class Config:
         self.schedule()
         if self.upsample not in ("convex", "bilinear"):
             raise UsageError(f"upsample {self.upsample!r}: expected convex or bilinear")
-        if self.median not in ("none", "filled", "all") or self.median == "filled" and not self.fill_occlusions:
-            raise UsageError(f"median {self.median!r}: expected none, all or filled (with fill_occlusions)")
+        if self.median not in ("none", "failed", "all"):
+            raise UsageError(f"median {self.median!r}: expected failed, all or none")
         if not self.loss_scales_kept >= 1:
             raise UsageError(f"loss_scales_kept {self.loss_scales_kept}: at least 1 level stays")
         positive = ("height", "width", "features", "feature_layers", "scale", "match_channels", "lstm_kernel",
@@ -137,8 +137,8 @@ ARCHITECTURE = ("features", "feature_layers", "scale", "match_channels", "lstm",
 # The two methods every notebook runs: the paper's (§3-§5 as written; where it is silent, the plainest choice of
 # the works it builds on) and osn's defaults. Each sets the same fields, those where they differ.
 METHODS = {
-    "paper": dict(upsample="bilinear", upsample_guide=0.0, fill_occlusions=False, subpixel=0.0, census=0.0,
-                  loss_scales=1, loss_scales_kept=1, matching_prior=0.0, lr=1e-3, rms_momentum=0.0),
+    "paper": dict(upsample="bilinear", upsample_guide=0.0, fill_occlusions=False, median="none", subpixel=0.0,
+                  census=0.0, loss_scales=1, loss_scales_kept=1, matching_prior=0.0, lr=1e-3, rms_momentum=0.0),
 }
 METHODS["osn"] = {name: getattr(Config(), name) for name in METHODS["paper"]}
 # osn's additions in the order of the fields above: (the fields each sets to osn's value, the scenes it was chosen on,
@@ -147,6 +147,7 @@ EARLY = ("Motorcycle", "Art", "Rocks1")
 ADDITIONS = {
     "guided convex upsampler": (("upsample", "upsample_guide"), EARLY + ("Teddy", "Books")),
     "occlusion fill": (("fill_occlusions",), ("Art",)),
+    "weighted median": (("median",), ("venus", "A-0032-0006", "dmb-0", "Art")),
     "sub-pixel step": (("subpixel",), ("venus", "A-0032-0006", "dmb-0")),
     "census": (("census",), ("Art", "Books", "Cones", "Laundry", "Moebius", "Motorcycle", "Plastic", "Reindeer",
                              "Rocks1", "Teddy", "tsukuba", "venus", "random dots")),

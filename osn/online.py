@@ -183,8 +183,9 @@ def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
             reward_block(session, value, block, names)
             status = f"{status} {block}" if status == "updated" else status
         disp, disp_right = (out[k][0, 0].detach().cpu().numpy() for k in ("disp_left", "disp_right"))
-        if cfg.fill_occlusions:      # the map only: the loss and the learning are the same
+        if cfg.fill_occlusions or cfg.median == "failed":   # the map only: the loss and the learning are the same
             agree = left_right_check(disp, disp_right)
+        if cfg.fill_occlusions:
             disp = fill_holes(disp, agree)
         if cfg.median != "none":     # the map only, as the fill
             disp = weighted_median(disp, left, where=None if cfg.median == "all" else ~agree)

@@ -222,7 +222,7 @@ RANDOM_DOTS = ["--source", "random_dot", "--height", "64", "--width", "128", "--
     (["--lr", "nan"], "--lr nan: must be finite and above 0"),
     (["--mu", "-1"], "--mu -1.0: must be finite and at least 0"),
     (["--subpixel-size", "0.5"], "--subpixel-size 0.5: must be finite and at least 1 (the input's size)"),
-    (["--median", "filled", "--no-fill-occlusions"], "--median 'filled': expected none, all or filled (with fill"),
+    (["--median", "some"], "--median 'some': expected failed, all or none"),
     (["--max-disp", "100000"], "--max-disp 100000: above the images' width (128 px)"),
     (["--max-disp", "1000"], "--max-disp 1000: above the images' width (128 px)"),
     (["--max-disp", "0"], "--max-disp 0: must be positive"),

@@ -247,29 +247,33 @@ def test_the_subpixel_step_changes_the_map_only_and_by_at_most_its_radius():
 
 def test_the_weighted_median_changes_the_map_only_at_the_pixels_it_names():
     """median is the map's post-processing, as the fill: the same losses frame by frame, and the map the weighted
-    median (osn.median) of the filled one, guided by the left input, at every pixel or at those the fill set."""
+    median (osn.median) of the filled one (or, without the fill, of the plain one), guided by the left input, at every
+    pixel or at those that fail the left-right check."""
     from osn.median import weighted_median
     from osn.occlusion import left_right_check
     from osn.online import to_input
-    frames, base = list(video(4)), CFG.replace(subpixel=0.0)
-    raw, filled, every, some = (list(run_online(Session.create(base.replace(**c)), frames)) for c in
-                                (dict(fill_occlusions=False), {}, dict(median="all"), dict(median="filled")))
-    assert [r.loss for r in raw] == [r.loss for r in every] == [r.loss for r in some]
-    for frame, r, f, e, s in zip(frames, raw, filled, every, some):
+    frames, base = list(video(4)), CFG.replace(subpixel=0.0, median="none")
+    runs = [list(run_online(Session.create(base.replace(**c)), frames)) for c in
+            (dict(fill_occlusions=False), {}, dict(median="all"), dict(median="failed"),
+             dict(median="failed", fill_occlusions=False))]
+    assert len({tuple(r.loss for r in run) for run in runs}) == 1
+    for frame, raw, filled, every, some, unfilled in zip(frames, *runs):
         left = to_input(frame.left, base)
-        assert np.array_equal(e.disp, weighted_median(f.disp, left))
-        failed = ~left_right_check(r.disp, r.disp_right)
-        assert np.array_equal(s.disp, weighted_median(f.disp, left, where=failed))
-        assert np.array_equal(e.disp_right, r.disp_right) and np.array_equal(s.disp_right, r.disp_right)
-    assert failed.any() and not np.array_equal(e.disp, f.disp) and not np.array_equal(s.disp, f.disp)
+        failed = ~left_right_check(raw.disp, raw.disp_right)
+        assert np.array_equal(every.disp, weighted_median(filled.disp, left))
+        assert np.array_equal(some.disp, weighted_median(filled.disp, left, where=failed))
+        assert np.array_equal(unfilled.disp, weighted_median(raw.disp, left, where=failed))
+        assert all(np.array_equal(r.disp_right, raw.disp_right) for r in (every, some, unfilled))
+    assert failed.any() and not np.array_equal(every.disp, filled.disp) and not np.array_equal(some.disp, filled.disp)
+    assert not np.array_equal(unfilled.disp, raw.disp)
 
 
 def test_filling_occlusions_changes_the_map_only_where_the_left_right_check_fails():
     """fill_occlusions is the map's post-processing: the same losses frame by frame; the filled map is the plain
     one where its left and right maps agree, and elsewhere a value of an agreeing pixel of its row."""
     from osn.occlusion import left_right_check
-    plain = list(run_online(Session.create(CFG.replace(fill_occlusions=False, subpixel=0.0)), video(6)))
-    filled = list(run_online(Session.create(CFG.replace(subpixel=0.0)), video(6)))     # the default fills
+    plain = list(run_online(Session.create(CFG.replace(fill_occlusions=False, median="none", subpixel=0.0)), video(6)))
+    filled = list(run_online(Session.create(CFG.replace(median="none", subpixel=0.0)), video(6)))   # the default fills
     assert [r.loss for r in plain] == [r.loss for r in filled]
     assert plain[0].disp.shape == (CFG.height, CFG.width)        # the frames are the network's size: no resize
     for a, b in zip(plain, filled):
