@@ -37,6 +37,9 @@ def test_the_weighted_median_is_the_definitions_at_every_pixel_the_border_includ
     disp[:, 5:9] = 7.0                                                  # ties
     image = rng.uniform(0, 1, (14, 17, 3)).astype(np.float32)
     assert np.array_equal(weighted_median(disp, tensor(image), radius=4), direct(disp, image, 4))
+    few = rng.integers(-3, 3, (14, 17)).astype(np.float32) / 2          # negatives, and many ties of each value
+    flat = np.zeros_like(image)
+    assert np.array_equal(weighted_median(few, tensor(flat), radius=4), direct(few, flat, 4))
 
 
 def test_the_median_of_some_pixels_is_the_whole_maps_there_and_leaves_the_others():
