@@ -32,8 +32,9 @@ def weighted_median(disp: np.ndarray, guide: torch.Tensor, *, where: np.ndarray 
     place = np.arange(offsets.shape[1])
     bits = (len(place) - 1).bit_length()
     values = np.pad(np.asarray(disp, np.float32), r, constant_values=np.inf).reshape(-1)   # outside: inf, weight 0
-    ordered = values.view(np.int32)
+    ordered = np.append(values, np.float32([np.inf, -np.inf])).view(np.int32)       # the infinities last
     ordered = (ordered ^ ((ordered >> 31) & 0x7FFFFFFF)).astype(np.int64) << bits   # floats' order as integers'
+    highest, lowest = ordered[-2:]                                                  # inf's and -inf's keys
     colours = np.pad(guide[0].detach().float().cpu().numpy(), ((0, 0), (r, r), (r, r))).reshape(3, -1)
     ys, xs = np.nonzero(np.ones((h, w), bool) if where is None else where)
     out = np.array(disp, np.float32)
@@ -48,8 +49,9 @@ def weighted_median(disp: np.ndarray, guide: torch.Tensor, *, where: np.ndarray 
             d *= d
             weight -= d
         weight = np.exp(weight / SIGMA_COLOR ** 2 + spatial)
-        weight[np.isinf(values[near])] = 0.0
-        order = np.sort(ordered[near] | place, 1) & ((1 << bits) - 1)                # each row's places, by value
+        keys = ordered[near]
+        weight[(keys == highest) | (keys == lowest)] = 0.0                           # inf: outside the image
+        order = np.sort(keys | place, 1) & ((1 << bits) - 1)                         # each row's places, by value
         cumulative = np.cumsum(np.take_along_axis(weight, order, 1), 1)
         pick = np.minimum((cumulative < 0.5 * cumulative[:, -1:]).sum(1), len(place) - 1)
         rows = np.arange(len(y))
