@@ -144,6 +144,20 @@ def test_the_header_names_the_commit_the_command_and_the_parameters(run):
     assert f"`data='{out.parent / 'nowhere'}'`" in rows[FAILED][-1]
 
 
+def test_a_report_of_runs_at_two_commits_names_both_in_its_header(run, tmp_path):
+    """A folder whose notebooks ran at different commits (a partial rerun into it) is not headed by the last run's
+    commit alone."""
+    _, out, _ = run
+    folder = tmp_path / "out"
+    shutil.copytree(out, folder)
+    record = json.loads((folder / "report.json").read_text())
+    record["notebooks"][FAILED] |= {"commit": "0000000", "dirty": False}
+    (folder / "report.json").write_text(json.dumps(record))
+    build("--from", str(folder), "--to", str(tmp_path / "results.md"))
+    rows = {row[0]: row for row in map(cells, (tmp_path / "results.md").read_text().split("\n## ")[0].splitlines())}
+    assert rows["commit"][1] == f"{report.commit_of(record['notebooks'][RAN[0]])}, `0000000`"
+
+
 def test_from_rebuilds_the_same_bytes(run, tmp_path):
     _, out, to = run
     again = tmp_path / "a" / "results.md"
