@@ -9,8 +9,11 @@
   photometric_error) and, as a diagnostic that nothing learns from, EPE, bad-tau and D1 against a pseudo ground truth:
   8-path SGBM at full resolution where its left and right maps agree (osn.baselines.sgbm_pseudo_gt). That pseudo
   ground truth is SGBM's own, so it flatters SGBM and leaves out what SGBM cannot match. osn's row is the mean over
-  the last pass; a second table gives each pass's means and spread over its frames (does a long run improve
-  steadily, or drift?), and the JSON every frame.
+  the last pass, with D1 also on the pseudo ground truth's "objects" alone (off_row: off their row's median), and
+  the D1 of the net the last pass left played over the drive once more, learning no more ("frozen": a net that has
+  learnt to match scores about what it scored learning; one that fits the frames it has just seen, far worse); a
+  second table gives each pass's means and spread over its frames (does a long run improve steadily, or drift?), and
+  the JSON every frame.
 - Middlebury scenes with ground truth (<data>/middlebury) and SceneFlow pairs (<data>/sceneflow): each pair repeated
   as a --frames video (§5.4's protocol, osn.experiments.scene_config: the scene's aspect ratio at --height and its
   disparity range); osn's row is the mean over the last 10 % of the repeats, at the ground truth's size.
@@ -51,6 +54,7 @@ from osn.baselines import sgbm_pseudo_gt
 from osn.config import PRESETS, Config
 from osn.data import FrameSequence, middlebury, repeat, sceneflow
 from osn.experiments import kitti_sequences, run_osn, run_sgbm, scene_config
+from osn.metrics import disparity_metrics
 from osn.plot import image_row
 from osn.record import markdown, plain, table_record
 from osn.report import machine as report_machine
@@ -60,8 +64,10 @@ ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data"
 KITTI_MAX_DISP = 192          # px at KITTI's full width: the usual search range on KITTI (nearer than ~2 m: none)
 METRICS = {"photo": "photo", "EPE": "epe", "bad-1 %": "bad1", "bad-3 %": "bad3", "D1 %": "d1"}
+OFF_ROW = 3.0                 # px at the frame's size: KITTI's "objects", off their row's median by more (off_row)
 COLUMNS = ["scene", "kind", "seed", "size", "frames", "ground truth"] + [f"{m} {k}" for m in ("osn", "sgbm")
-                                                                  for k in METRICS] + ["osn s/frame"]
+                                                                  for k in METRICS] + ["osn s/frame"] + \
+          [f"{m} D1 objects %" for m in ("osn", "sgbm")] + ["osn D1 frozen %"]
 
 
 class BadInput(Exception):
@@ -107,7 +113,8 @@ def row(scene: str, kind: str, cfg: Config, frames: int, truth: str, osn_run, sg
     out = {"scene": scene, "kind": kind, "seed": cfg.seed, "size": f"{cfg.height}x{cfg.width}", "frames": frames,
            "ground truth": truth,
            **{f"osn {k}": v for k, v in mine.items()}, **{f"sgbm {k}": v for k, v in theirs.items()},
-           "osn s/frame": osn_run.mean("seconds")}
+           "osn s/frame": osn_run.mean("seconds"), "osn D1 objects %": None, "sgbm D1 objects %": None,
+           "osn D1 frozen %": None}
     m = measure(kind)
     print(f"{scene} seed {cfg.seed}: osn {m} {out[f'osn {m}']:.4g}, SGBM {out[f'sgbm {m}']:.4g}", file=sys.stderr,
           flush=True)
@@ -140,6 +147,22 @@ def draw(maps: Path | None, name: str, frame, osn_disp, sgbm_disp, truth: str) -
     plt.close(fig)
 
 
+def off_row(disp: np.ndarray, valid: np.ndarray, gap: float = OFF_ROW) -> np.ndarray:
+    """The pixels of a (pseudo) ground truth whose disparity is over `gap` px from the median of the known ones of
+    their row: on a drive, what stands off the road and the far field at that height (cars, poles, trees, walls), the
+    parts a map that draws the scene's layout gets wrong while its D1 over every pixel, mostly road, looks good."""
+    median = np.nanmedian(np.where(valid, disp, np.nan), axis=1, keepdims=True)
+    with np.errstate(invalid="ignore"):
+        return valid & (np.abs(disp - median) > gap)
+
+
+def objects_d1(run, frames, indices) -> float:
+    """The mean over `indices` of a run's D1 on the off_row pixels of each frame's ground truth (the run keeps
+    those frames' maps)."""
+    return float(np.nanmean([disparity_metrics(run.disps[i], f.disp, off_row(f.disp, f.valid)).get("d1", np.nan)
+                             for i, f in zip(indices, frames)]))
+
+
 def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted, seeds: int = 1,
           maps: Path | None = None) -> tuple[list[dict], list[dict]]:
     """Rows for each KITTI drive under path and seed, and one row per frame, pass and seed."""
@@ -159,14 +182,23 @@ def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted, see
 
         video = FrameSequence(passes * n, load)
         last = played(passes * n - 1, n)
-        sgbm_run = run_sgbm(cfg, video.head(n), keep=(last,), desc=f"{name} sgbm")       # loads every frame
+        sgbm_run = run_sgbm(cfg, video.head(n), keep=range(n), desc=f"{name} sgbm")      # loads every frame
         density = 100 * sum(float(valid.mean()) for _, valid in truth.values()) / n
+        scored = range((passes - 1) * n, passes * n)                                      # the last pass
+        frames = [video[i] for i in scored]
+        theirs = objects_d1(sgbm_run, frames, [played(i, n) for i in scored])
         for c in seeded(cfg, seeds):
-            osn_run = run_osn(Session.create(c), video, desc=f"{name} osn seed {c.seed}")
+            osn_run = run_osn(Session.create(c), video, keep=scored, desc=f"{name} osn seed {c.seed}")
             draw(maps, f"{name}_seed{c.seed}", video[passes * n - 1], osn_run.disps[passes * n - 1],
                  sgbm_run.disps[last], "SGBM pseudo ground truth")
-            rows.append(row(name, "kitti raw", c, passes * n, f"SGBM pseudo, {density:.0f} % of px", osn_run,
-                            sgbm_run, last=n))
+            session = osn_run.session         # the net as the last pass left it, played once more, learning no more
+            session.cfg = session.cfg.replace(adapt="none")
+            frozen = run_osn(session, FrameSequence(n, lambda i, load=load: load(passes * n + i)),
+                             desc=f"{name} osn seed {c.seed}, frozen")
+            rows.append({**row(name, "kitti raw", c, passes * n, f"SGBM pseudo, {density:.0f} % of px", osn_run,
+                               sgbm_run, last=n),
+                         "osn D1 objects %": objects_d1(osn_run, frames, scored), "sgbm D1 objects %": theirs,
+                         "osn D1 frozen %": frozen.mean("d1")})
             for i, r in enumerate(osn_run.rows):
                 frame_rows.append({"scene": name, "seed": c.seed, "pass": i // n + 1, "frame": r["name"],
                                    "osn loss": r["loss"], **{f"osn {k}": r.get(key) for k, key in METRICS.items()},

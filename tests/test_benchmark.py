@@ -112,6 +112,9 @@ def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
     for r in table["rows"]:
         assert list(r) == table["columns"] and r["size"].startswith("32x"), r
         assert all(0 <= r[f"{m} {k}"] < math.inf for m in ("osn", "sgbm") for k in ("photo", "EPE", "bad-1 %")), r
+    for r in table["rows"]:        # KITTI's D1 on its "objects" alone, and of the net played once more, not learning
+        objects = [r[f"{m} D1 objects %"] for m in ("osn", "sgbm")] + [r["osn D1 frozen %"]]
+        assert all(0 <= v <= 100 for v in objects) if r["kind"] == "kitti raw" else objects == [None] * 3, r
     assert [r["seed"] for r in table["rows"]] == [0, 1] * (len(table["rows"]) // 2)     # each scene at two seeds
     assert sorted(p.stem for p in (tmp_path / "maps").glob("*.png")) == sorted(f"{r['scene']}_seed{r['seed']}"
                                                                             for r in table["rows"])
@@ -158,6 +161,23 @@ def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
                              capture_output=True, text=True, timeout=60)
     assert refused.returncode == 2 and refused.stderr.strip().splitlines() == [
         f"real_scenes.py: error: --merge {halves[1]}: another configuration than {halves[0]}"]
+
+
+def test_off_row_finds_what_stands_off_its_rows_median():
+    sys.path.insert(0, str(BENCHMARKS))
+    from real_scenes import off_row
+    import numpy as np
+
+    rows = np.arange(6, dtype=np.float32)[:, None] * np.ones((6, 10), np.float32)    # a ramp: one disparity a row
+    disp, valid = rows.copy(), np.ones_like(rows, bool)
+    disp[1:4, 2:4] += 5                                                              # a post 5 px nearer
+    disp[4, 6] += 3                                                                  # 3 px: not over the gap
+    valid[0, :7] = False                                                             # unknown: never an object
+    disp[0, :7] = np.nan
+    expected = np.zeros_like(valid)
+    expected[1:4, 2:4] = True
+    assert (off_row(disp, valid) == expected).all()
+    assert not off_row(disp, valid, gap=6).any()
 
 
 def test_real_scenes_compare_pairs_two_configurations_by_scene_and_seed(tmp_path):
