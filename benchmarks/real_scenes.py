@@ -156,11 +156,11 @@ def off_row(disp: np.ndarray, valid: np.ndarray, gap: float = OFF_ROW) -> np.nda
         return valid & (np.abs(disp - median) > gap)
 
 
-def objects_d1(run, frames, indices) -> float:
-    """The mean over `indices` of a run's D1 on the off_row pixels of each frame's ground truth (the run keeps
-    those frames' maps)."""
-    return float(np.nanmean([disparity_metrics(run.disps[i], f.disp, off_row(f.disp, f.valid)).get("d1", np.nan)
-                             for i, f in zip(indices, frames)]))
+def objects_d1(run, indices, truths) -> float:
+    """The mean over `indices` of a run's D1 on the off_row pixels of each one's (disparity, valid) ground truth in
+    `truths` (the run keeps those frames' maps)."""
+    return float(np.nanmean([disparity_metrics(run.disps[i], gt, off_row(gt, valid)).get("d1", np.nan)
+                             for i, (gt, valid) in zip(indices, truths)]))
 
 
 def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted, seeds: int = 1,
@@ -185,8 +185,8 @@ def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted, see
         sgbm_run = run_sgbm(cfg, video.head(n), keep=range(n), desc=f"{name} sgbm")      # loads every frame
         density = 100 * sum(float(valid.mean()) for _, valid in truth.values()) / n
         scored = range((passes - 1) * n, passes * n)                                      # the last pass
-        frames = [video[i] for i in scored]
-        theirs = objects_d1(sgbm_run, frames, [played(i, n) for i in scored])
+        truths = [truth[played(i, n)] for i in scored]                                   # made by SGBM's run
+        theirs = objects_d1(sgbm_run, [played(i, n) for i in scored], truths)
         for c in seeded(cfg, seeds):
             osn_run = run_osn(Session.create(c), video, keep=scored, desc=f"{name} osn seed {c.seed}")
             draw(maps, f"{name}_seed{c.seed}", video[passes * n - 1], osn_run.disps[passes * n - 1],
@@ -197,7 +197,7 @@ def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted, see
                              desc=f"{name} osn seed {c.seed}, frozen")
             rows.append({**row(name, "kitti raw", c, passes * n, f"SGBM pseudo, {density:.0f} % of px", osn_run,
                                sgbm_run, last=n),
-                         "osn D1 objects %": objects_d1(osn_run, frames, scored), "sgbm D1 objects %": theirs,
+                         "osn D1 objects %": objects_d1(osn_run, scored, truths), "sgbm D1 objects %": theirs,
                          "osn D1 frozen %": frozen.mean("d1")})
             for i, r in enumerate(osn_run.rows):
                 frame_rows.append({"scene": name, "seed": c.seed, "pass": i // n + 1, "frame": r["name"],
