@@ -27,6 +27,9 @@ class Config:
     match_norm: bool = False        # opt-in: an instance norm after each Match-Net 3D conv but the projection, so
                                     # that its activations' scale cannot drift; it helps the shared KITTI video, not
                                     # the repeated pairs
+    correlation: int = 0            # opt-in: the two views' correlation in this many groups of features (GwcNet),
+                                    # a second input to the Match-Net's first 3D conv beside §3.3's concatenation;
+                                    # 0: off
     upsample: str = "convex"        # osn: cost to H x W by a learned convex upsampler (RAFT): sharp edges; or bilinear
     # the prediction
     upsample_guide: float = 20.0    # osn: upsampler's cell logits minus this x their warping error (edge side); 0: off
@@ -75,6 +78,8 @@ class Config:
             raise UsageError(f"upsample {self.upsample!r}: expected convex or bilinear")
         if self.median not in ("none", "failed", "all"):
             raise UsageError(f"median {self.median!r}: expected failed, all or none")
+        if not 0 <= self.correlation <= self.features or self.correlation and self.features % self.correlation:
+            raise UsageError(f"correlation {self.correlation}: expected 0 or a divisor of features ({self.features})")
         if not self.loss_scales_kept >= 1:
             raise UsageError(f"loss_scales_kept {self.loss_scales_kept}: at least 1 level stays")
         positive = ("height", "width", "features", "feature_layers", "scale", "match_channels", "lstm_kernel",
@@ -132,7 +137,7 @@ class Config:
 
 # the fields that shape the weights: a checkpoint fixes them
 ARCHITECTURE = ("features", "feature_layers", "scale", "match_channels", "lstm", "lstm_kernel", "match_norm",
-                "upsample")
+                "correlation", "upsample")
 
 # The two methods every notebook runs: the paper's (§3-§5 as written; where it is silent, the plainest choice of
 # the works it builds on) and osn's defaults. Each sets the same fields, those where they differ.

@@ -7,7 +7,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .clstm import recurrent
-from .volume import volume_conv
+from .volume import group_correlation, volume_conv
 
 
 def after_conv(c: int, norm: bool) -> list[nn.Module]:
@@ -26,13 +26,16 @@ def up3d(cin: int, cout: int, *, norm: bool = False) -> nn.Sequential:
 
 class MatchNet(nn.Module):
     """Hourglass of depth 2 (paper silent; GC-Net uses 4 on a much larger budget): full, 1/2 and 1/4 of the
-    volume's (D+1, H, W), with skips between encoder and decoder at equal resolution, widths c, 2c, 4c."""
+    volume's (D+1, H, W), with skips between encoder and decoder at equal resolution, widths c, 2c, 4c. With
+    `correlation` groups, the first layer also convolves the two views' group-wise correlation (GwcNet)."""
 
     def __init__(self, *, features: int = 32, channels: int = 16, lstm: bool = True, lstm_kernel: int = 3,
-                 norm: bool = False):
+                 norm: bool = False, correlation: int = 0):
         super().__init__()
         c = channels
         self.first = nn.Conv3d(2 * features, c, 3, padding=1)   # applied to the feature volume by volume_conv
+        self.groups = correlation
+        self.correlate = nn.Conv3d(correlation, c, 3, padding=1, bias=False) if correlation else None
         self.first_act = nn.Sequential(*after_conv(c, norm))
         self.enc0 = conv3d(c, c, norm=norm)
         self.enc1 = nn.Sequential(conv3d(c, 2 * c, stride=2, norm=norm), conv3d(2 * c, 2 * c, norm=norm))
@@ -45,7 +48,10 @@ class MatchNet(nn.Module):
     def forward(self, reference: torch.Tensor, other: torch.Tensor, levels: int, *, fused: bool = True) -> torch.Tensor:
         # (B, F, H, W) x2 -> cost (B, levels, H, W) of the volume feature_volume(reference, other, levels)
         assert all(s % 4 == 0 for s in reference.shape[2:]), f"H, W must be multiples of 4, got {reference.shape}"
-        x0 = self.first_act(volume_conv(reference, other, levels, self.first, fused=fused))
+        x0 = volume_conv(reference, other, levels, self.first, fused=fused)
+        if self.correlate is not None:
+            x0 = x0 + self.correlate(group_correlation(reference, other, levels, self.groups))
+        x0 = self.first_act(x0)
         x0 = self.enc0(x0.contiguous(memory_format=torch.channels_last_3d) if fused else x0)
         x1 = self.enc1(x0)
         x2 = self.lstm(self.enc2(x1))                            # bottleneck cLSTM, (B, 4c, ~D/4, H/4, W/4)

@@ -54,7 +54,8 @@ class OpenStereoNet(nn.Module):
         self.feature_net = FeatureNet(features=cfg.features, layers=cfg.feature_layers, scale=cfg.scale)
         self.feature_lstm = recurrent(cfg.features, lstm=cfg.lstm, kernel=cfg.lstm_kernel, dims=2)
         self.match_net = MatchNet(features=cfg.features, channels=cfg.match_channels, lstm=cfg.lstm,
-                                  lstm_kernel=cfg.lstm_kernel, norm=cfg.match_norm)
+                                  lstm_kernel=cfg.lstm_kernel, norm=cfg.match_norm,
+                                  correlation=cfg.correlation)
         self.upsampler = (ConvexUpsampler(cfg.features, cfg.scale, guide=cfg.upsample_guide)
                           if cfg.upsample == "convex" else None)
         init_weights(self)
@@ -64,7 +65,8 @@ class OpenStereoNet(nn.Module):
         "portions"): updating a part near the output needs the backward pass through the parts after it only."""
         m = self.match_net
         return {"features": [self.feature_net], "feature lstm": [self.feature_lstm],
-                "encoder": [m.first, m.first_act, m.enc0, m.enc1, m.enc2], "bottleneck lstm": [m.lstm],
+                "encoder": [m.first, *([m.correlate] if m.correlate else []), m.first_act, m.enc0, m.enc1, m.enc2],
+                "bottleneck lstm": [m.lstm],
                 "decoder": [m.dec1, m.dec0, m.project] + ([self.upsampler] if self.upsampler else [])}
 
     def reset(self) -> None:

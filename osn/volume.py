@@ -16,6 +16,17 @@ def feature_volume(reference: torch.Tensor, other: torch.Tensor, levels: int) ->
     return torch.cat([reference.unsqueeze(2).expand(-1, -1, levels, -1, -1), shift_levels(other, levels)], dim=1)
 
 
+def group_correlation(reference: torch.Tensor, other: torch.Tensor, levels: int, groups: int) -> torch.Tensor:
+    """(B, F, H, W) x2 -> (B, groups, levels, H, W): at level d, the mean over each group of F/groups channels of
+    reference(x) * other(x - d) (GwcNet's group-wise correlation; DispNetC's with one group), zero where x - d < 0.
+    A product of the two views' features, which the concatenated volume's first 3D conv, linear in each, cannot
+    form: with the Feature-Net's unit-RMS features it peaks where they agree."""
+    b, f, h, w = reference.shape
+    assert f % groups == 0, f"{f} features do not split into {groups} groups"
+    product = reference.unsqueeze(2) * shift_levels(other, levels)                 # (B, F, levels, H, W)
+    return product.view(b, groups, f // groups, levels, h, w).mean(2)
+
+
 def soft_argmin(cost: torch.Tensor) -> torch.Tensor:
     """(B, D+1, H, W) matching cost -> (B, 1, H, W) disparity: delta = sum_d d * softmax(-c)_d (§3.4)."""
     d = torch.arange(cost.shape[1], device=cost.device, dtype=cost.dtype).view(1, -1, 1, 1)

@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -166,7 +167,6 @@ def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
 def test_off_row_finds_what_stands_off_its_rows_median():
     sys.path.insert(0, str(BENCHMARKS))
     from real_scenes import off_row
-    import numpy as np
 
     rows = np.arange(6, dtype=np.float32)[:, None] * np.ones((6, 10), np.float32)    # a ramp: one disparity a row
     disp, valid = rows.copy(), np.ones_like(rows, bool)

@@ -223,6 +223,7 @@ RANDOM_DOTS = ["--source", "random_dot", "--height", "64", "--width", "128", "--
     (["--mu", "-1"], "--mu -1.0: must be finite and at least 0"),
     (["--subpixel-size", "0.5"], "--subpixel-size 0.5: must be finite and at least 1 (the input's size)"),
     (["--median", "some"], "--median 'some': expected failed, all or none"),
+    (["--correlation", "3"], "--correlation 3: expected 0 or a divisor of features (32)"),
     (["--max-disp", "100000"], "--max-disp 100000: above the images' width (128 px)"),
     (["--max-disp", "1000"], "--max-disp 1000: above the images' width (128 px)"),
     (["--max-disp", "0"], "--max-disp 0: must be positive"),

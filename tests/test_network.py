@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from osn import Config, OpenStereoNet
-from osn.volume import feature_volume, soft_argmin, volume_conv
+from osn.volume import feature_volume, group_correlation, soft_argmin, volume_conv
 
 CFG = Config(height=32, width=64, max_disp=16)
 
@@ -24,6 +24,24 @@ def test_right_to_left_volume_is_the_mirrored_construction():
     for d in range(4):  # right(x) paired with left(x + d)
         assert torch.equal(vol[:, :2, d], right)
         assert torch.equal(vol[:, 2:, d, :, : 8 - d], left[..., d:])
+
+
+def test_group_correlation_is_each_groups_mean_product_and_peaks_at_the_views_shift():
+    """The other view the reference shifted by 3 px (other(x) = reference(x + 3)), features of unit RMS per pixel:
+    level 3 is each group's mean square, 1 on the mean over the groups, and no other level reaches it; every level
+    is the explicit mean product of its group, zero where x - d falls off the image."""
+    torch.manual_seed(0)
+    base = torch.randn(1, 8, 4, 15, dtype=torch.float64)
+    base = base * torch.rsqrt(base.pow(2).mean(1, keepdim=True))
+    reference, other = base[..., :12], base[..., 3:]
+    corr = group_correlation(reference, other, 6, 2)
+    assert corr.shape == (1, 2, 6, 4, 12)
+    for d in range(6):
+        product = (reference[..., d:] * other[..., :12 - d]).view(1, 2, 4, 4, 12 - d).mean(2)
+        assert torch.allclose(corr[:, :, d, :, d:], product) and torch.all(corr[:, :, d, :, :d] == 0)
+    mean = corr.mean(1)[..., 5:]                                       # columns every level sees
+    assert torch.allclose(mean[:, 3], torch.ones_like(mean[:, 3]))
+    assert torch.all(mean.argmax(1) == 3)
 
 
 def test_soft_argmin_is_exact_on_a_one_hot_cost():
@@ -86,13 +104,13 @@ def test_fused_volume_conv_equals_the_conv_of_the_built_volume():
         assert (fast - reference).abs().max() < 1e-12, (b, f, h, w, levels)
 
 
-@pytest.mark.parametrize("match_norm", [False, True])
-def test_fast_path_matches_the_reference_path(match_norm):
+@pytest.mark.parametrize("extra", [{}, {"match_norm": True}, {"correlation": 4}])
+def test_fast_path_matches_the_reference_path(extra):
     """The whole network, outputs and weight gradients: fast (fused first layer, channels_last_3d) against the
     reference, same weights, float32. Measured relative error: 7e-8 on the disparities, 7e-7 on the cost and 5e-7 on
     the weight gradients."""
     torch.manual_seed(0)
-    cfg = Config(height=32, width=64, max_disp=16, match_norm=match_norm)
+    cfg = Config(height=32, width=64, max_disp=16, **extra)
     nets = [OpenStereoNet(cfg.replace(fast=fast)) for fast in (False, True)]
     nets[1].load_state_dict(nets[0].state_dict())
     left, right = torch.rand(1, 3, 32, 64), torch.rand(1, 3, 32, 64)

@@ -94,9 +94,9 @@ def changed_blocks(session, before):
     return changed
 
 
-@pytest.mark.parametrize("match_norm", [False, True])
-def test_the_blocks_cover_every_weight_once(match_norm):
-    model = Session.create(CFG.replace(match_norm=match_norm)).model
+@pytest.mark.parametrize("extra", [{}, {"match_norm": True}, {"correlation": 4}])
+def test_the_blocks_cover_every_weight_once(extra):
+    model = Session.create(CFG.replace(**extra)).model
     in_blocks = [id(p) for modules in model.blocks().values() for m in modules for p in m.parameters()]
     assert sorted(in_blocks) == sorted(id(p) for p in model.parameters())
 
