@@ -34,7 +34,6 @@ class MatchNet(nn.Module):
         super().__init__()
         c = channels
         self.first = nn.Conv3d(2 * features, c, 3, padding=1)   # applied to the feature volume by volume_conv
-        self.groups = correlation
         self.correlate = nn.Conv3d(correlation, c, 3, padding=1, bias=False) if correlation else None
         self.first_act = nn.Sequential(*after_conv(c, norm))
         self.enc0 = conv3d(c, c, norm=norm)
@@ -50,7 +49,7 @@ class MatchNet(nn.Module):
         assert all(s % 4 == 0 for s in reference.shape[2:]), f"H, W must be multiples of 4, got {reference.shape}"
         x0 = volume_conv(reference, other, levels, self.first, fused=fused)
         if self.correlate is not None:
-            x0 = x0 + self.correlate(group_correlation(reference, other, levels, self.groups))
+            x0 = x0 + self.correlate(group_correlation(reference, other, levels, self.correlate.in_channels))
         x0 = self.first_act(x0)
         x0 = self.enc0(x0.contiguous(memory_format=torch.channels_last_3d) if fused else x0)
         x1 = self.enc1(x0)
