@@ -3,6 +3,7 @@
     python benchmarks/real_scenes.py --preset cpu --frames 100 --json out/real_scenes.json
     python benchmarks/real_scenes.py --preset paper --set census=0.5 --scenes tsukuba,kitti --kitti-frames 10
     python benchmarks/real_scenes.py --merge a.json b.json --json all.json   # runs split over processes, as one
+    python benchmarks/real_scenes.py --scenes tsukuba --map subpixel=0 --json a.json   # and a+subpixel=0.json
 
 - KITTI raw drives (<data>/kitti_raw): osn learns online on each drive, played once (--passes 2: forward, then
   backward). They carry no ground truth, so the scores are the photometric error (osn.experiments.
@@ -23,6 +24,10 @@ against SGBM: per scene osn's mean over the seeds and their spread, SGBM's, the 
 count and mean gap over the scenes (bad-1px on the scenes with ground truth, D1 on KITTI's pseudo ground truth).
 With --maps DIR, one figure per scene (DIR/<scene>.png): the last frame osn saw, its map and SGBM's (and the
 ground truth or the pseudo ground truth); drawn from the datasets, so not for publishing.
+With --map FIELD=VALUE[,...] (repeatable; the map's fields, osn.config.MAP_FIELDS: the occlusion fill, the weighted
+median, the sub-pixel step), each scored frame's map is also made again at those values from the net's raw outputs
+of the same learning (the map's steps leave it alone) and scored: one more record per --map, the one a run at those
+values would write (its s/frame left empty), with --json beside it as <stem>+<FIELD=VALUE,...>.json, for --compare.
 With --merge, nothing runs: the --json files of runs that differ only in their scenes or seeds (a long run split
 over processes, one thread each) become one record, its tables made from all their rows.
 With --compare BASE OTHER, nothing runs: two records (runs or merges) of one protocol on one machine at two
@@ -51,14 +56,16 @@ import numpy as np
 import torch
 
 from osn.baselines import sgbm_pseudo_gt
-from osn.config import PRESETS, Config
+from osn.config import MAP_FIELDS, PRESETS, Config
 from osn.data import FrameSequence, middlebury, repeat, sceneflow
-from osn.experiments import kitti_sequences, run_osn, run_sgbm, scene_config
-from osn.metrics import disparity_metrics
+from osn.errors import UsageError
+from osn.experiments import Run, kitti_sequences, photometric_error, run_osn, run_sgbm, scene_config
+from osn.loss import LossWeights
+from osn.metrics import disparity_metrics, frame_metrics, to_resolution
+from osn.online import Session, make_map, to_input
 from osn.plot import image_row
-from osn.record import markdown, plain, table_record
+from osn.record import last, markdown, plain, table_record
 from osn.report import machine as report_machine
-from osn.online import Session
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data"
@@ -74,20 +81,25 @@ class BadInput(Exception):
     """A command line or a file this benchmark cannot use: one line on stderr, exit status 2."""
 
 
-def parse_set(items: list[str]) -> dict:
-    """field=value pairs -> Config fields, each value parsed as its field's type (None: "none")."""
+def parse_set(items: list[str], flag: str = "--set", fields=None) -> dict:
+    """field=value pairs -> Config fields (of `fields`, default all), each value parsed as its field's type (None:
+    "none")."""
     hints, out = typing.get_type_hints(Config), {}
     for item in items:
         name, sep, text = item.partition("=")
-        if not sep or name not in hints:
-            raise BadInput(f"--set {item!r}: expected field=value with a field of osn.config.Config")
+        if not sep or name not in hints or fields is not None and name not in fields:
+            raise BadInput(f"{flag} {item!r}: expected field=value with a field of "
+                           f"{'osn.config.Config' if fields is None else ', '.join(fields)}")
         kind = hints[name]
         if isinstance(kind, types.UnionType) or typing.get_origin(kind) is typing.Union:
             if text.lower() == "none":
                 out[name] = None
                 continue
             kind = next(t for t in typing.get_args(kind) if t is not type(None))
-        out[name] = text.lower() in ("1", "true", "yes") if kind is bool else kind(text)
+        try:
+            out[name] = text.lower() in ("1", "true", "yes") if kind is bool else kind(text)
+        except ValueError:
+            raise BadInput(f"{flag} {item!r}: {name} takes {kind.__name__} values") from None
     return out
 
 
@@ -106,9 +118,10 @@ def summary(run, *, last: int | None) -> dict:
     return {k: run.tail(key) if last is None else run.mean(key, -last) for k, key in METRICS.items()}
 
 
-def row(scene: str, kind: str, cfg: Config, frames: int, truth: str, osn_run, sgbm_run, *, last=None) -> dict:
-    """The scene's row of the table; also one line on stderr as soon as it is made, so that a long run shows each
-    scene's score without waiting for the tables at its end."""
+def row(scene: str, kind: str, cfg: Config, frames: int, truth: str, osn_run, sgbm_run, *, last=None,
+        note: str = "") -> dict:
+    """The scene's row of the table; also one line on stderr as soon as it is made (the note after the seed), so
+    that a long run shows each scene's score without waiting for the tables at its end."""
     mine, theirs = summary(osn_run, last=last), summary(sgbm_run, last=len(sgbm_run.rows))
     out = {"scene": scene, "kind": kind, "seed": cfg.seed, "size": f"{cfg.height}x{cfg.width}", "frames": frames,
            "ground truth": truth,
@@ -116,7 +129,7 @@ def row(scene: str, kind: str, cfg: Config, frames: int, truth: str, osn_run, sg
            "osn s/frame": osn_run.mean("seconds"), "osn D1 objects %": None, "sgbm D1 objects %": None,
            "osn D1 frozen %": None}
     m = measure(kind)
-    print(f"{scene} seed {cfg.seed}: osn {m} {out[f'osn {m}']:.4g}, SGBM {out[f'sgbm {m}']:.4g}", file=sys.stderr,
+    print(f"{scene} seed {cfg.seed}{note}: osn {m} {out[f'osn {m}']:.4g}, SGBM {out[f'sgbm {m}']:.4g}", file=sys.stderr,
           flush=True)
     return out
 
@@ -124,6 +137,25 @@ def row(scene: str, kind: str, cfg: Config, frames: int, truth: str, osn_run, sg
 def measure(kind: str) -> str:
     """A scene's measure against SGBM: D1 on KITTI's pseudo ground truth, bad-1px where there is ground truth."""
     return "D1 %" if kind == "kitti raw" else "bad-1 %"
+
+
+def remap(run, cfg: Config, frames: dict) -> Run:
+    """The frames of `frames` (index: frame) that an osn run kept, their maps made again at cfg's MAP_FIELDS from
+    the net's raw outputs (osn.online.make_map) and scored as the run scored them: the map a run at cfg would have
+    made, as the learning is the same. A Run of those frames' rows; their seconds are the learning's, so a --map's
+    table leaves "osn s/frame" empty."""
+    weights, rows, disps = LossWeights.of(cfg), [], {}
+    for i, frame in frames.items():
+        inputs = tuple(to_input(v, cfg) for v in (frame.left, frame.right))
+        disp = make_map(cfg, *run.raws[i], inputs, (frame.left, frame.right), weights)
+        disps[i] = to_resolution(disp, frame.left.shape[:2])
+        rows.append({**run.rows[i], **frame_metrics(disps[i], frame), "photo": photometric_error(frame, disps[i])})
+    return Run(run.method, rows, disps)
+
+
+def noted(variant: dict) -> str:
+    """A --map's values, as the title and the stderr lines name them."""
+    return f"the map at {', '.join(f'{k}={v}' for k, v in variant.items())}"
 
 
 def played(i: int, n: int) -> int:
@@ -164,9 +196,10 @@ def objects_d1(run, indices, truths) -> float:
 
 
 def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted, seeds: int = 1,
-          maps: Path | None = None) -> tuple[list[dict], list[dict]]:
-    """Rows for each KITTI drive under path and seed, and one row per frame, pass and seed."""
-    rows, frame_rows = [], []
+          maps: Path | None = None, variants=()) -> list[tuple[list[dict], list[dict]]]:
+    """Rows for each KITTI drive under path and seed, and one row per frame, pass and seed; then the same of the
+    scored frames (the last pass and the frozen replay) at each of the variants' MAP_FIELDS (remap)."""
+    rows, frame_rows = [[] for _ in range(1 + len(variants))], [[] for _ in range(1 + len(variants))]
     for name, seq in kitti_sequences(path):
         if not wanted(f"kitti:{name}"):
             continue
@@ -194,17 +227,24 @@ def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted, see
             session = osn_run.session         # the net as the last pass left it, played once more, learning no more
             session.cfg = session.cfg.replace(adapt="none")
             frozen = run_osn(session, FrameSequence(n, lambda i, load=load: load(passes * n + i)),
-                             desc=f"{name} osn seed {c.seed}, frozen")
-            rows.append({**row(name, "kitti raw", c, passes * n, f"SGBM pseudo, {density:.0f} % of px", osn_run,
-                               sgbm_run, last=n),
-                         "osn D1 objects %": objects_d1(osn_run, scored, truths), "sgbm D1 objects %": theirs,
-                         "osn D1 frozen %": frozen.mean("d1")})
-            for i, r in enumerate(osn_run.rows):
-                frame_rows.append({"scene": name, "seed": c.seed, "pass": i // n + 1, "frame": r["name"],
-                                   "osn loss": r["loss"], **{f"osn {k}": r.get(key) for k, key in METRICS.items()},
-                                   **{f"sgbm {k}": sgbm_run.rows[played(i, n)].get(key)
-                                      for k, key in METRICS.items()}})
-    return rows, frame_rows
+                             keep=range(n) if variants else (), desc=f"{name} osn seed {c.seed}, frozen")
+            for j, v in enumerate([{}, *variants]):
+                vc, mine, still = c.replace(**v), osn_run, frozen
+                if v:
+                    mine = remap(osn_run, vc, {i: load(i) for i in scored})
+                    still = remap(frozen, vc, {i: load(passes * n + i) for i in range(n)})
+                rows[j].append({**row(name, "kitti raw", vc, passes * n, f"SGBM pseudo, {density:.0f} % of px",
+                                      mine, sgbm_run, last=n, note=f" [{noted(v)}]" if v else ""),
+                                "osn D1 objects %": objects_d1(mine, scored, truths), "sgbm D1 objects %": theirs,
+                                "osn D1 frozen %": still.mean("d1"), **({"osn s/frame": None} if v else {})})
+                for r in mine.rows:
+                    i = r["frame"]
+                    frame_rows[j].append({"scene": name, "seed": c.seed, "pass": i // n + 1, "frame": r["name"],
+                                          "osn loss": r["loss"],
+                                          **{f"osn {k}": r.get(key) for k, key in METRICS.items()},
+                                          **{f"sgbm {k}": sgbm_run.rows[played(i, n)].get(key)
+                                             for k, key in METRICS.items()}})
+    return list(zip(rows, frame_rows))
 
 
 def seeded(cfg: Config, seeds: int) -> list[Config]:
@@ -227,19 +267,25 @@ def per_pass(frame_rows: list[dict]) -> list[dict]:
 
 
 def repeated(kind: str, pairs, cfg: Config, frames: int, wanted, seeds: int = 1,
-             maps: Path | None = None) -> list[dict]:
-    """§5.4: each pair repeated as a video, osn's last 10 % (per seed) against SGBM on the pair."""
-    rows = []
+             maps: Path | None = None, variants=()) -> list[list[dict]]:
+    """§5.4: each pair repeated as a video, osn's last 10 % (per seed) against SGBM on the pair; then the same at each
+    of the variants' MAP_FIELDS (remap)."""
+    rows, tail = [[] for _ in range(1 + len(variants))], range(frames - len(last(range(frames))), frames)
     for pair in pairs:
         if pair.disp is None or not wanted(f"{kind}:{pair.name}"):
             continue
         scene = scene_config(cfg, pair)
         sgbm_run = run_sgbm(scene, [pair], desc=f"{pair.name} sgbm")
         for c in seeded(scene, seeds):
-            osn_run = run_osn(Session.create(c), repeat(pair, frames), desc=f"{pair.name} osn seed {c.seed}")
+            osn_run = run_osn(Session.create(c), repeat(pair, frames), keep=tail if variants else (),
+                              desc=f"{pair.name} osn seed {c.seed}")
             draw(maps, f"{pair.name}_seed{c.seed}", pair, osn_run.disps[frames - 1], sgbm_run.disps[0],
                  "ground truth")
-            rows.append(row(pair.name, kind, c, frames, "dense", osn_run, sgbm_run))
+            rows[0].append(row(pair.name, kind, c, frames, "dense", osn_run, sgbm_run))
+            for out, v in zip(rows[1:], variants):
+                out.append(row(pair.name, kind, c.replace(**v), frames, "dense",
+                               remap(osn_run, c.replace(**v), dict.fromkeys(tail, pair)), sgbm_run,
+                               last=len(tail), note=f" [{noted(v)}]") | {"osn s/frame": None})
     return rows
 
 
@@ -286,6 +332,10 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
     p.add_argument("--json", type=Path, help="write the tables and the run's settings here")
     p.add_argument("--maps", type=Path, help="a figure per scene in this folder (not for publishing: the datasets')")
+    p.add_argument("--map", action="append", default=[], metavar="FIELD=VALUE[,...]", help="also the map at these "
+                   f"values of the map's fields ({', '.join(MAP_FIELDS)}) from the same learning, scored as a run "
+                   "at them would be: one more record per --map (repeatable), with --json beside it as "
+                   "<stem>+<FIELD=VALUE,...>.json")
     p.add_argument("--merge", type=Path, nargs="+", metavar="JSON", help="run nothing: one record, with --json, "
                    "from the --json files of runs of one protocol split over processes (by --scenes, or by seed "
                    "with --set seed=K): their rows together, the table against SGBM and the passes made again")
@@ -299,7 +349,16 @@ def main(argv: list[str] | None = None) -> dict:
               f"{markdown(result['tables']['per_scene']['rows'])}", end="")
         write(args.json, result)
         return result
-    result = merge(args.merge) if args.merge else run(args, command)
+    results = [merge(args.merge)] if args.merge else run(args, command)
+    paths = [args.json] + [args.json and args.json.with_name(f"{args.json.stem}+{spec}{args.json.suffix}")
+                           for spec in args.map]
+    for result, path in zip(results, paths):
+        show(result)
+        write(path, result)
+    return results[0]
+
+
+def show(result: dict) -> None:
     print(f"{result['title']}\n{result['machine']['date']}, torch {result['machine']['torch']}, "
           f"{result['machine']['device']}, {result['machine']['threads']} threads, "
           f"{result['protocol']['seconds']:.0f} s\n")
@@ -307,8 +366,6 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"\nosn against SGBM:\n\n{markdown(result['tables']['versus_sgbm']['rows'])}", end="")
     if passes := result["tables"]["kitti_passes"]["rows"]:
         print(f"\nKITTI, each pass:\n\n{markdown(passes)}", end="")
-    write(args.json, result)
-    return result
 
 
 def write(path: Path | None, result: dict) -> None:
@@ -317,28 +374,40 @@ def write(path: Path | None, result: dict) -> None:
         path.write_text(json.dumps(plain(result), indent=2) + "\n")
 
 
-def run(args, command: str) -> dict:
-    """The record of one run: every scene wanted, at the configuration of args."""
+def run(args, command: str) -> list[dict]:
+    """The record of one run: every scene wanted, at the configuration of args; then one per --map, of the same
+    learning."""
     if args.threads:
         torch.set_num_threads(args.threads)
     changes = parse_set(args.set)
     cfg = make_config(args.preset, changes, args.height)
+    variants = [parse_set(spec.split(","), "--map", MAP_FIELDS) for spec in args.map]
+    for spec, v in zip(args.map, variants):
+        try:
+            cfg.replace(**v)
+        except UsageError as e:
+            raise BadInput(f"--map {spec}: {e}") from None
     filters = [s.strip().lower() for s in args.scenes.split(",") if s.strip()]
     wanted = lambda name: not filters or any(s in name.lower() for s in filters)  # noqa: E731
     start = time.perf_counter()
-    rows, frame_rows = [], []
+    parts = [([], []) for _ in range(1 + len(variants))]          # (rows, frame rows) of the run and each --map
     if (args.data / "kitti_raw").is_dir():
-        rows, frame_rows = kitti(args.data / "kitti_raw", cfg, passes=args.passes, most=args.kitti_frames,
-                                 wanted=wanted, seeds=args.seeds, maps=args.maps)
+        parts = kitti(args.data / "kitti_raw", cfg, passes=args.passes, most=args.kitti_frames, wanted=wanted,
+                      seeds=args.seeds, maps=args.maps, variants=variants)
     for kind, folder, reader in (("middlebury", "middlebury", middlebury), ("sceneflow", "sceneflow", sceneflow)):
         if (args.data / folder).is_dir():
-            rows += repeated(kind, reader(args.data / folder), cfg, args.frames, wanted, args.seeds, args.maps)
+            for (rows, _), more in zip(parts, repeated(kind, reader(args.data / folder), cfg, args.frames, wanted,
+                                                       args.seeds, args.maps, variants)):
+                rows += more
     protocol = {"data": str(args.data), "frames": args.frames, "seeds": args.seeds, "passes": args.passes,
                 "kitti_frames": args.kitti_frames, "height": cfg.height, "scenes": args.scenes,
                 "kitti_pseudo_max_disp": KITTI_MAX_DISP, "seconds": time.perf_counter() - start}
-    config = {"preset": args.preset, "set": changes, "fields": dataclasses.asdict(cfg)}
-    return record(title(config, protocol, f"{args.seeds} seed(s)"), command, machine(cfg), config, protocol, rows,
-                  frame_rows)
+    out = []
+    for (rows, frame_rows), v in zip(parts, [{}, *variants]):
+        config = {"preset": args.preset, "set": {**changes, **v}, "fields": dataclasses.asdict(cfg.replace(**v))}
+        seeds = f"{args.seeds} seed(s)" + (f", {noted(v)} made again from the same learning" if v else "")
+        out.append(record(title(config, protocol, seeds), command, machine(cfg), config, protocol, rows, frame_rows))
+    return out
 
 
 def title(config: dict, protocol: dict, seeds: str) -> str:

@@ -139,6 +139,9 @@ class Config:
 ARCHITECTURE = ("features", "feature_layers", "scale", "match_channels", "lstm", "lstm_kernel", "match_norm",
                 "correlation", "upsample")
 
+# the fields of the map's steps (osn.online.make_map): the loss and the learning are the same at any values of them
+MAP_FIELDS = ("fill_occlusions", "median", "subpixel", "subpixel_size")
+
 # The two methods every notebook runs: the paper's (§3-§5 as written; where it is silent, the plainest choice of
 # the works it builds on) and osn's defaults. Each sets the same fields, those where they differ.
 METHODS = {

@@ -125,11 +125,13 @@ def session(cfg: Config, checkpoint: str = "", method: str = "osn", **changes) -
 @dataclass
 class Run:
     """One method over one video: a row per frame (frame, name, condition, loss, status, seconds, photo, and the
-    metrics the frame's ground truth allows) and the left disparities of the frames kept (the last one always)."""
+    metrics the frame's ground truth allows), the left disparities of the frames kept (the last one always) and,
+    for osn, the net's raw outputs of the frames kept (FrameResult.raw: the map at other MAP_FIELDS)."""
     method: str
     rows: list[dict]
     disps: dict[int, np.ndarray] = field(repr=False)
     session: Session | None = field(default=None, repr=False)
+    raws: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict, repr=False)
 
     def values(self, key: str) -> np.ndarray:
         return record.values(self.rows, key)
@@ -174,7 +176,7 @@ def _collect(method, start, frames, keep, desc, session=None) -> Run:
             seen["frame"] = f
             yield f
 
-    disps, last = {}, None
+    disps, raws, last = {}, {}, None
     with record.Recorder(total=total, desc=desc, mininterval=2) as recorder:
         for r in start(tapped()):
             frame = seen["frame"]
@@ -182,10 +184,12 @@ def _collect(method, start, frames, keep, desc, session=None) -> Run:
                                           loss=session is not None))
             if r.index in keep:
                 disps[r.index] = r.disp
+                if r.raw is not None:
+                    raws[r.index] = r.raw
             last = r
     if last is not None:
         disps[last.index] = last.disp
-    return Run(method, recorder.rows, disps, session)
+    return Run(method, recorder.rows, disps, session, raws)
 
 
 def reconstruct_left(frame, disp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

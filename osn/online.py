@@ -126,6 +126,8 @@ class FrameResult:
     status: str                 # "updated", "updated <block>" (mad), "predicted", "skipped: ...", "restored: ..."
     disp: np.ndarray            # (H, W) float32 left disparity at the frame's own resolution, px
     disp_right: np.ndarray
+    raw: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)   # the net's left and right
+                                # disparities at the input's size, before the map's steps (make_map)
 
 
 def network_max_disp(cfg: Config, image_width: int) -> int:
@@ -182,20 +184,29 @@ def run_online(session: Session, frames: Iterable) -> Iterator[FrameResult]:
         if mad:
             reward_block(session, value, block, names)
             status = f"{status} {block}" if status == "updated" else status
-        disp, disp_right = (out[k][0, 0].detach().cpu().numpy() for k in ("disp_left", "disp_right"))
-        if cfg.fill_occlusions or cfg.median == "failed":   # the map only: the loss and the learning are the same
-            agree = left_right_check(disp, disp_right)
-        if cfg.fill_occlusions:
-            disp = fill_holes(disp, agree)
-        if cfg.median != "none":     # the map only, as the fill
-            disp = weighted_median(disp, left, where=None if cfg.median == "all" else ~agree)
-        if cfg.subpixel > 0:         # the map only, as the fill
-            disp = step_map(disp, (left, right), (frame.left, frame.right), radius=cfg.subpixel,
-                            most=cfg.subpixel_size, w=weights)
-        disp, disp_right = to_resolution(disp, (h0, w0)), to_resolution(disp_right, (h0, w0))
+        raw = tuple(out[k][0, 0].detach().cpu().numpy() for k in ("disp_left", "disp_right"))
+        disp = make_map(cfg, *raw, (left, right), (frame.left, frame.right), weights)
+        disp, disp_right = to_resolution(disp, (h0, w0)), to_resolution(raw[1], (h0, w0))
         session.frames_seen += 1
         yield FrameResult(index, frame.name, value, parts, frame_metrics(disp, frame), time.perf_counter() - start,
-                          status, disp, disp_right)
+                          status, disp, disp_right, raw)
+
+
+def make_map(cfg: Config, disp: np.ndarray, disp_right: np.ndarray, inputs: tuple[torch.Tensor, torch.Tensor],
+             views: tuple[np.ndarray, np.ndarray], weights: LossWeights) -> np.ndarray:
+    """The map from the net's left and right disparities (h, w) at the input's size: the occlusion fill, the
+    weighted median and the sub-pixel step as cfg sets them (osn.config.MAP_FIELDS), inputs and views as
+    osn.subpixel.step_map takes them; at the input's size, or the step's. The map only: the loss and the learning
+    are the same, so a FrameResult's raw outputs give the map at any values of those fields."""
+    if cfg.fill_occlusions or cfg.median == "failed":
+        agree = left_right_check(disp, disp_right)
+    if cfg.fill_occlusions:
+        disp = fill_holes(disp, agree)
+    if cfg.median != "none":
+        disp = weighted_median(disp, inputs[0], where=None if cfg.median == "all" else ~agree)
+    if cfg.subpixel > 0:
+        disp = step_map(disp, inputs, views, radius=cfg.subpixel, most=cfg.subpixel_size, w=weights)
+    return disp
 
 
 def choose_block(session: Session, names: list[str]) -> str:

@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 import torch
 
+from osn.config import MAP_FIELDS
+
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 COLUMNS = ["size", "D", "mode", "s/frame", "frames/s", "peak memory (MiB)", "params", "GFLOP/frame", "GFLOP/s",
            "of matmul rate"]
@@ -162,6 +164,33 @@ def test_real_scenes_scores_every_kind_of_shared_scene(shared_data, tmp_path):
                              capture_output=True, text=True, timeout=60)
     assert refused.returncode == 2 and refused.stderr.strip().splitlines() == [
         f"real_scenes.py: error: --merge {halves[1]}: another configuration than {halves[0]}"]
+
+
+def test_real_scenes_map_scores_other_map_fields_from_one_learning_as_a_run_at_them(shared_data, tmp_path):
+    """--map: the map at other values of the map's fields, made again from the raw outputs of the same learning,
+    scores what a run at those values scores (the map's steps leave the learning alone): the rows of a Middlebury
+    pair and of the KITTI frames (the last pass, its objects and the frozen replay), and the last pass's frames."""
+    if not (shared_data / "middlebury").is_dir() or not (shared_data / "kitti_raw").is_dir():
+        pytest.skip(f"needs {shared_data}/middlebury and kitti_raw")
+    common = ["--data", str(shared_data), "--height", "32", "--frames", "10", "--kitti-frames", "2", "--passes",
+              "2", "--scenes", "tsukuba,kitti", "--threads", "1"]
+    run("real_scenes.py", *common, "--map", "subpixel=0,median=none", "--json", str(tmp_path / "a.json"))
+    run("real_scenes.py", *common, "--set", "subpixel=0", "--set", "median=none", "--json", str(tmp_path / "b.json"))
+    base, remapped, direct = (json.loads((tmp_path / f"{name}.json").read_text())
+                              for name in ("a", "a+subpixel=0,median=none", "b"))
+    assert remapped["config"] == direct["config"] and base["config"]["set"] == {}
+
+    def scores(record):                     # all but the seconds: the map's steps take their own time
+        return [{k: v for k, v in r.items() if k != "osn s/frame"} for r in record["tables"]["real_scenes"]["rows"]]
+
+    assert scores(remapped) == scores(direct) != scores(base)
+    assert [r["kind"] for r in remapped["tables"]["real_scenes"]["rows"]] == ["kitti raw", "middlebury"]
+    last_pass = [f for f in direct["kitti_frames"]["rows"] if f["pass"] == 2]
+    assert remapped["kitti_frames"]["rows"] == last_pass and len(last_pass) == 2
+    refused = subprocess.run([sys.executable, str(BENCHMARKS / "real_scenes.py"), *common, "--map", "lr=0.1"],
+                             capture_output=True, text=True, timeout=60)
+    assert refused.returncode == 2 and refused.stderr.strip().splitlines() == [
+        "real_scenes.py: error: --map 'lr=0.1': expected field=value with a field of " + ", ".join(MAP_FIELDS)]
 
 
 def test_off_row_finds_what_stands_off_its_rows_median():

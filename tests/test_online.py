@@ -245,6 +245,25 @@ def test_the_subpixel_step_changes_the_map_only_and_by_at_most_its_radius():
     assert not np.array_equal(plain[-1].disp, stepped[-1].disp)
 
 
+def test_a_frames_raw_outputs_make_the_map_at_any_of_the_maps_fields():
+    """FrameResult.raw (the net's two maps at the input's size) and make_map give the map a run at other values of
+    MAP_FIELDS makes, frame by frame: those fields leave the learning alone (the same raw outputs)."""
+    from osn.config import MAP_FIELDS
+    from osn.loss import LossWeights
+    from osn.metrics import to_resolution
+    from osn.online import make_map, to_input
+    frames = list(video(4, seed=1))
+    other = CFG.replace(fill_occlusions=False, median="all", subpixel=0.5, subpixel_size=1.0)
+    assert {k for k in MAP_FIELDS if getattr(other, k) != getattr(CFG, k)} == set(MAP_FIELDS)
+    ours, theirs = (list(run_online(Session.create(c), frames)) for c in (CFG, other))
+    for frame, a, b in zip(frames, ours, theirs):
+        assert all(np.array_equal(x, y) for x, y in zip(a.raw, b.raw)) and a.raw[0].shape == (CFG.height, CFG.width)
+        inputs = tuple(to_input(v, other) for v in (frame.left, frame.right))
+        again = to_resolution(make_map(other, *a.raw, inputs, (frame.left, frame.right), LossWeights.of(other)),
+                              frame.left.shape[:2])
+        assert np.array_equal(again, b.disp) and not np.array_equal(a.disp, b.disp)
+
+
 def test_the_weighted_median_changes_the_map_only_at_the_pixels_it_names():
     """median is the map's post-processing, as the fill: the same losses frame by frame, and the map the weighted
     median (osn.median) of the filled one (or, without the fill, of the plain one), guided by the left input, at every
