@@ -187,10 +187,12 @@ def test_real_scenes_map_scores_other_map_fields_from_one_learning_as_a_run_at_t
     assert [r["kind"] for r in remapped["tables"]["real_scenes"]["rows"]] == ["kitti raw", "middlebury"]
     last_pass = [f for f in direct["kitti_frames"]["rows"] if f["pass"] == 2]
     assert remapped["kitti_frames"]["rows"] == last_pass and len(last_pass) == 2
-    refused = subprocess.run([sys.executable, str(BENCHMARKS / "real_scenes.py"), *common, "--map", "lr=0.1"],
-                             capture_output=True, text=True, timeout=60)
-    assert refused.returncode == 2 and refused.stderr.strip().splitlines() == [
-        "real_scenes.py: error: --map 'lr=0.1': expected field=value with a field of " + ", ".join(MAP_FIELDS)]
+    for spec, message in (("lr=0.1", "expected field=value with a field of " + ", ".join(MAP_FIELDS)),
+                          ("subpixel=abc", "subpixel takes float values")):
+        refused = subprocess.run([sys.executable, str(BENCHMARKS / "real_scenes.py"), *common, "--map", spec],
+                                 capture_output=True, text=True, timeout=60)
+        assert refused.returncode == 2 and refused.stderr.strip().splitlines() == [
+            f"real_scenes.py: error: --map {spec!r}: {message}"]
 
 
 def test_off_row_finds_what_stands_off_its_rows_median():
