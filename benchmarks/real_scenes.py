@@ -139,18 +139,23 @@ def measure(kind: str) -> str:
     return "D1 %" if kind == "kitti raw" else "bad-1 %"
 
 
-def remap(run, cfg: Config, frames: dict) -> Run:
-    """The frames of `frames` (index: frame) that an osn run kept, their maps made again at cfg's MAP_FIELDS from
-    the net's raw outputs (osn.online.make_map) and scored as the run scored them: the map a run at cfg would have
-    made, as the learning is the same. A Run of those frames' rows; their seconds are the learning's, so a --map's
-    table leaves "osn s/frame" empty."""
-    weights, rows, disps = LossWeights.of(cfg), [], {}
-    for i, frame in frames.items():
-        inputs = tuple(to_input(v, cfg) for v in (frame.left, frame.right))
-        disp = make_map(cfg, *run.raws[i], inputs, (frame.left, frame.right), weights)
-        disps[i] = to_resolution(disp, frame.left.shape[:2])
-        rows.append({**run.rows[i], **frame_metrics(disps[i], frame), "photo": photometric_error(frame, disps[i])})
-    return Run(run.method, rows, disps)
+def remap(run, cfgs: list[Config], frames) -> list[Run]:
+    """For each of cfgs (run's config at other MAP_FIELDS), the maps of `frames` ((index, frame) pairs of frames an
+    osn run kept; each loaded once for all cfgs, none held) made again from the net's raw outputs
+    (osn.online.make_map) and scored as the run scored them: the maps a run at it would have made, as the learning
+    is the same. A Run of those frames' rows each, their seconds nan (the map's steps are not timed: a --map's
+    table leaves "osn s/frame" empty)."""
+    if not cfgs:
+        return []
+    weights, rows, disps = LossWeights.of(cfgs[0]), [[] for _ in cfgs], [{} for _ in cfgs]   # MAP_FIELDS leave
+    for i, frame in frames:                                                      # the loss and the size alone
+        views = (frame.left, frame.right)
+        inputs = tuple(to_input(v, cfgs[0]) for v in views)
+        for cfg, out, kept in zip(cfgs, rows, disps):
+            kept[i] = to_resolution(make_map(cfg, *run.raws[i], inputs, views, weights), frame.left.shape[:2])
+            out.append({**run.rows[i], **frame_metrics(kept[i], frame), "photo": photometric_error(frame, kept[i]),
+                        "seconds": math.nan})
+    return [Run(run.method, r, d) for r, d in zip(rows, disps)]
 
 
 def noted(variant: dict) -> str:
@@ -199,7 +204,7 @@ def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted, see
           maps: Path | None = None, variants=()) -> list[tuple[list[dict], list[dict]]]:
     """Rows for each KITTI drive under path and seed, and one row per frame, pass and seed; then the same of the
     scored frames (the last pass and the frozen replay) at each of the variants' MAP_FIELDS (remap)."""
-    rows, frame_rows = [[] for _ in range(1 + len(variants))], [[] for _ in range(1 + len(variants))]
+    parts = [([], []) for _ in range(1 + len(variants))]          # (rows, frame rows) of the run and each variant
     for name, seq in kitti_sequences(path):
         if not wanted(f"kitti:{name}"):
             continue
@@ -228,23 +233,20 @@ def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted, see
             session.cfg = session.cfg.replace(adapt="none")
             frozen = run_osn(session, FrameSequence(n, lambda i, load=load: load(passes * n + i)),
                              keep=range(n) if variants else (), desc=f"{name} osn seed {c.seed}, frozen")
-            for j, v in enumerate([{}, *variants]):
-                vc, mine, still = c.replace(**v), osn_run, frozen
-                if v:
-                    mine = remap(osn_run, vc, {i: load(i) for i in scored})
-                    still = remap(frozen, vc, {i: load(passes * n + i) for i in range(n)})
-                rows[j].append({**row(name, "kitti raw", vc, passes * n, f"SGBM pseudo, {density:.0f} % of px",
-                                      mine, sgbm_run, last=n, note=f" [{noted(v)}]" if v else ""),
-                                "osn D1 objects %": objects_d1(mine, scored, truths), "sgbm D1 objects %": theirs,
-                                "osn D1 frozen %": still.mean("d1"), **({"osn s/frame": None} if v else {})})
-                for r in mine.rows:
-                    i = r["frame"]
-                    frame_rows[j].append({"scene": name, "seed": c.seed, "pass": i // n + 1, "frame": r["name"],
-                                          "osn loss": r["loss"],
-                                          **{f"osn {k}": r.get(key) for k, key in METRICS.items()},
-                                          **{f"sgbm {k}": sgbm_run.rows[played(i, n)].get(key)
-                                             for k, key in METRICS.items()}})
-    return list(zip(rows, frame_rows))
+            cfgs = [c.replace(**v) for v in variants]
+            mine = [osn_run, *remap(osn_run, cfgs, ((i, load(i)) for i in scored))]
+            still = [frozen, *remap(frozen, cfgs, ((i, load(passes * n + i)) for i in range(n)))]
+            for (rows, frame_rows), vc, v, m, s in zip(parts, [c, *cfgs], [{}, *variants], mine, still):
+                note = f" [{noted(v)}]" if v else ""
+                rows.append({**row(name, "kitti raw", vc, passes * n, f"SGBM pseudo, {density:.0f} % of px", m,
+                                   sgbm_run, last=n, note=note),
+                             "osn D1 objects %": objects_d1(m, scored, truths), "sgbm D1 objects %": theirs,
+                             "osn D1 frozen %": s.mean("d1")})
+                frame_rows += [{"scene": name, "seed": c.seed, "pass": r["frame"] // n + 1, "frame": r["name"],
+                                "osn loss": r["loss"], **{f"osn {k}": r.get(key) for k, key in METRICS.items()},
+                                **{f"sgbm {k}": sgbm_run.rows[played(r["frame"], n)].get(key)
+                                   for k, key in METRICS.items()}} for r in m.rows]
+    return parts
 
 
 def seeded(cfg: Config, seeds: int) -> list[Config]:
@@ -281,11 +283,11 @@ def repeated(kind: str, pairs, cfg: Config, frames: int, wanted, seeds: int = 1,
                               desc=f"{pair.name} osn seed {c.seed}")
             draw(maps, f"{pair.name}_seed{c.seed}", pair, osn_run.disps[frames - 1], sgbm_run.disps[0],
                  "ground truth")
-            rows[0].append(row(pair.name, kind, c, frames, "dense", osn_run, sgbm_run))
-            for out, v in zip(rows[1:], variants):
-                out.append(row(pair.name, kind, c.replace(**v), frames, "dense",
-                               remap(osn_run, c.replace(**v), dict.fromkeys(tail, pair)), sgbm_run,
-                               last=len(tail), note=f" [{noted(v)}]") | {"osn s/frame": None})
+            cfgs = [c.replace(**v) for v in variants]
+            runs = [osn_run, *remap(osn_run, cfgs, ((i, pair) for i in tail))]
+            for out, vc, v, r in zip(rows, [c, *cfgs], [{}, *variants], runs):     # the last 10 %: tail
+                out.append(row(pair.name, kind, vc, frames, "dense", r, sgbm_run, last=len(tail),
+                               note=f" [{noted(v)}]" if v else ""))
     return rows
 
 
