@@ -119,9 +119,9 @@ def summary(run, *, last: int | None) -> dict:
 
 
 def row(scene: str, kind: str, cfg: Config, frames: int, truth: str, osn_run, sgbm_run, *, last=None,
-        note: str = "") -> dict:
-    """The scene's row of the table; also one line on stderr as soon as it is made (the note after the seed), so
-    that a long run shows each scene's score without waiting for the tables at its end."""
+        variant: dict | None = None) -> dict:
+    """The scene's row of the table; also one line on stderr as soon as it is made (a --map's variant named after
+    the seed), so that a long run shows each scene's score without waiting for the tables at its end."""
     mine, theirs = summary(osn_run, last=last), summary(sgbm_run, last=len(sgbm_run.rows))
     out = {"scene": scene, "kind": kind, "seed": cfg.seed, "size": f"{cfg.height}x{cfg.width}", "frames": frames,
            "ground truth": truth,
@@ -129,6 +129,7 @@ def row(scene: str, kind: str, cfg: Config, frames: int, truth: str, osn_run, sg
            "osn s/frame": osn_run.mean("seconds"), "osn D1 objects %": None, "sgbm D1 objects %": None,
            "osn D1 frozen %": None}
     m = measure(kind)
+    note = f" [{noted(variant)}]" if variant else ""
     print(f"{scene} seed {cfg.seed}{note}: osn {m} {out[f'osn {m}']:.4g}, SGBM {out[f'sgbm {m}']:.4g}", file=sys.stderr,
           flush=True)
     return out
@@ -139,14 +140,15 @@ def measure(kind: str) -> str:
     return "D1 %" if kind == "kitti raw" else "bad-1 %"
 
 
-def remap(run, cfgs: list[Config], frames) -> list[Run]:
-    """For each of cfgs (run's config at other MAP_FIELDS), the maps of `frames` ((index, frame) pairs of frames an
-    osn run kept; each loaded once for all cfgs, none held) made again from the net's raw outputs
-    (osn.online.make_map) and scored as the run scored them: the maps a run at it would have made, as the learning
-    is the same. A Run of those frames' rows each, their seconds nan (the map's steps are not timed: a --map's
+def remap(run, variants: list[dict], frames) -> list[Run]:
+    """For each of variants (values of MAP_FIELDS, the rest the run's session's config), the maps of `frames`
+    ((index, frame) pairs of frames an osn run kept; each loaded once for all variants, none held) made again from
+    the net's raw outputs (osn.online.make_map) and scored as the run scored them: the maps a run at it would have
+    made, as the learning is the same. A Run of those frames' rows each, their seconds nan (the map's steps are not timed: a --map's
     table leaves "osn s/frame" empty)."""
-    if not cfgs:
+    if not variants:
         return []
+    cfgs = [run.session.cfg.replace(**v) for v in variants]
     weights, rows, disps = LossWeights.of(cfgs[0]), [[] for _ in cfgs], [{} for _ in cfgs]   # MAP_FIELDS leave
     for i, frame in frames:                                                      # the loss and the size alone
         views = (frame.left, frame.right)
@@ -233,13 +235,11 @@ def kitti(path: Path, cfg: Config, *, passes: int, most: int | None, wanted, see
             session.cfg = session.cfg.replace(adapt="none")
             frozen = run_osn(session, FrameSequence(n, lambda i, load=load: load(passes * n + i)),
                              keep=range(n) if variants else (), desc=f"{name} osn seed {c.seed}, frozen")
-            cfgs = [c.replace(**v) for v in variants]
-            mine = [osn_run, *remap(osn_run, cfgs, ((i, load(i)) for i in scored))]
-            still = [frozen, *remap(frozen, cfgs, ((i, load(passes * n + i)) for i in range(n)))]
-            for (rows, frame_rows), vc, v, m, s in zip(parts, [c, *cfgs], [{}, *variants], mine, still):
-                note = f" [{noted(v)}]" if v else ""
-                rows.append({**row(name, "kitti raw", vc, passes * n, f"SGBM pseudo, {density:.0f} % of px", m,
-                                   sgbm_run, last=n, note=note),
+            mine = [osn_run, *remap(osn_run, variants, ((i, load(i)) for i in scored))]
+            still = [frozen, *remap(frozen, variants, ((i, load(passes * n + i)) for i in range(n)))]
+            for (rows, frame_rows), v, m, s in zip(parts, [{}, *variants], mine, still):
+                rows.append({**row(name, "kitti raw", c, passes * n, f"SGBM pseudo, {density:.0f} % of px", m,
+                                   sgbm_run, last=n, variant=v),
                              "osn D1 objects %": objects_d1(m, scored, truths), "sgbm D1 objects %": theirs,
                              "osn D1 frozen %": s.mean("d1")})
                 frame_rows += [{"scene": name, "seed": c.seed, "pass": r["frame"] // n + 1, "frame": r["name"],
@@ -283,11 +283,9 @@ def repeated(kind: str, pairs, cfg: Config, frames: int, wanted, seeds: int = 1,
                               desc=f"{pair.name} osn seed {c.seed}")
             draw(maps, f"{pair.name}_seed{c.seed}", pair, osn_run.disps[frames - 1], sgbm_run.disps[0],
                  "ground truth")
-            cfgs = [c.replace(**v) for v in variants]
-            runs = [osn_run, *remap(osn_run, cfgs, ((i, pair) for i in tail))]
-            for out, vc, v, r in zip(rows, [c, *cfgs], [{}, *variants], runs):     # the last 10 %: tail
-                out.append(row(pair.name, kind, vc, frames, "dense", r, sgbm_run, last=len(tail),
-                               note=f" [{noted(v)}]" if v else ""))
+            runs = [osn_run, *remap(osn_run, variants, ((i, pair) for i in tail))]
+            for out, v, r in zip(rows, [{}, *variants], runs):                     # the last 10 %: tail
+                out.append(row(pair.name, kind, c, frames, "dense", r, sgbm_run, last=len(tail), variant=v))
     return rows
 
 
