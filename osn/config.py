@@ -36,11 +36,13 @@ class Config:
     fill_occlusions: bool = True    # osn: the map's pixels failing the left-right check filled from the background
     median: str = "failed"          # osn: the map's disparities to their neighbours' weighted median, by distance and
                                     # colour (osn.median, FCVF's): where the left-right check fails (failed), all, none
-    subpixel: float = 1.0           # osn: each of the map's disparities to the data term's minimum within this
+    subpixel: float = 2.0           # osn: each of the map's disparities to the data term's minimum within this
                                     # many px of the input (osn.subpixel), between the cost's levels; 0: off
     subpixel_size: float = 2.0      # osn: the step at the frame's size, kept between the input's and this many
                                     # times it each way, where the views have more detail (docs/design.md); 1: at the
                                     # input's
+    subpixel_guided: bool = True    # osn: the step's window mean by FCVF's colour guided filter (edge-aware); False:
+                                    # a box
     # the loss (§4.2)
     mu: float = 0.05                # §4.2: weight of the regularization term
     lambda1: float = 0.8            # §4.2: SSIM weight
@@ -140,7 +142,7 @@ ARCHITECTURE = ("features", "feature_layers", "scale", "match_channels", "lstm",
                 "correlation", "upsample")
 
 # the fields of the map's steps (osn.online.make_map): the loss and the learning are the same at any values of them
-MAP_FIELDS = ("fill_occlusions", "median", "subpixel", "subpixel_size")
+MAP_FIELDS = ("fill_occlusions", "median", "subpixel", "subpixel_size", "subpixel_guided")
 
 # The two methods every notebook runs: the paper's (§3-§5 as written; where it is silent, the plainest choice of
 # the works it builds on) and osn's defaults. Each sets the same fields, those where they differ.
@@ -156,7 +158,7 @@ ADDITIONS = {
     "guided convex upsampler": (("upsample", "upsample_guide"), EARLY + ("Teddy", "Books")),
     "occlusion fill": (("fill_occlusions",), ("Art",)),
     "weighted median": (("median",), ("venus", "A-0032-0006", "dmb-0", "Art")),
-    "sub-pixel step": (("subpixel",), ("venus", "A-0032-0006", "dmb-0")),
+    "sub-pixel step": (("subpixel",), ("venus", "A-0032-0006", "dmb-0", "Books", "Motorcycle", "tsukuba")),
     "census": (("census",), ("Art", "Books", "Cones", "Laundry", "Moebius", "Motorcycle", "Plastic", "Reindeer",
                              "Rocks1", "Teddy", "tsukuba", "venus", "random dots")),
     "pyramid": (("loss_scales", "loss_scales_kept"), EARLY),

@@ -205,7 +205,8 @@ def make_map(cfg: Config, disp: np.ndarray, disp_right: np.ndarray, inputs: tupl
     if cfg.median != "none":
         disp = weighted_median(disp, inputs[0], where=None if cfg.median == "all" else ~agree)
     if cfg.subpixel > 0:
-        disp = step_map(disp, inputs, views, radius=cfg.subpixel, most=cfg.subpixel_size, w=weights)
+        disp = step_map(disp, inputs, views, radius=cfg.subpixel, most=cfg.subpixel_size, w=weights,
+                        guided=cfg.subpixel_guided)
     return disp
 
 

@@ -238,10 +238,10 @@ def test_the_subpixel_step_changes_the_map_only_and_by_at_most_its_radius():
     """subpixel is the map's post-processing, as the fill: the same losses frame by frame, the map within its radius
     of the one without it, and moved."""
     plain = list(run_online(Session.create(CFG.replace(subpixel=0.0)), video(6)))
-    stepped = list(run_online(Session.create(CFG), video(6)))                           # the default steps, 1 px
+    stepped = list(run_online(Session.create(CFG), video(6)))            # the default steps, CFG.subpixel px
     assert [r.loss for r in plain] == [r.loss for r in stepped]
     for a, b in zip(plain, stepped):
-        assert np.abs(b.disp - a.disp).max() <= 1.0 + 1e-5 and np.array_equal(b.disp_right, a.disp_right)
+        assert np.abs(b.disp - a.disp).max() <= CFG.subpixel + 1e-5 and np.array_equal(b.disp_right, a.disp_right)
     assert not np.array_equal(plain[-1].disp, stepped[-1].disp)
 
 
@@ -253,7 +253,7 @@ def test_a_frames_raw_outputs_make_the_map_at_any_of_the_maps_fields():
     from osn.metrics import to_resolution
     from osn.online import make_map, to_input
     frames = list(video(4, seed=1))
-    other = CFG.replace(fill_occlusions=False, median="all", subpixel=0.5, subpixel_size=1.0)
+    other = CFG.replace(fill_occlusions=False, median="all", subpixel=0.5, subpixel_size=1.0, subpixel_guided=False)
     assert {k for k in MAP_FIELDS if getattr(other, k) != getattr(CFG, k)} == set(MAP_FIELDS)
     ours, theirs = (list(run_online(Session.create(c), frames)) for c in (CFG, other))
     for frame, a, b in zip(frames, ours, theirs):

@@ -7,7 +7,7 @@ import torch
 from osn import Config
 from osn.loss import LossWeights
 from osn.metrics import to_resolution
-from osn.subpixel import step_map, subpixel_step
+from osn.subpixel import GuidedMean, box, step_map, subpixel_step
 
 W = LossWeights.of(Config())
 
@@ -61,3 +61,28 @@ def test_the_step_at_the_frames_size_takes_its_radius_and_window_in_px_of_the_in
         assert not np.array_equal(moved, subpixel_step(frame_disp, left, right, radius=2.0, w=W))
         kept = step_map(disp, inputs, [v * 0 for v in views], radius=1.0, most=1.0, w=W)
         assert np.array_equal(kept, subpixel_step(disp, *inputs, radius=1.0, w=W))
+
+
+def test_the_guided_mean_keeps_a_constant_and_an_edge_of_the_guide_that_a_box_blurs():
+    """osn.subpixel.GuidedMean (He et al.'s colour guided filter, FCVF's aggregation): a constant input comes back
+    as it is; an input that steps where the guide steps keeps its step, where the box's mean ramps over the window;
+    and it is linear in the input (the guide's statistics are made once for all of them)."""
+    guide = torch.zeros(1, 3, 40, 50)
+    guide[..., 25:] = torch.tensor([0.2, 0.4, 1.0])[:, None, None]
+    guide[..., :25] = torch.tensor([1.0, 0.4, 0.2])[:, None, None]
+    mean = GuidedMean(guide, 4)
+    assert torch.allclose(mean(torch.full((1, 1, 40, 50), 3.0)), torch.tensor(3.0), atol=1e-4)
+    step = (torch.arange(50) >= 25).float().expand(1, 1, 40, 50)
+    assert (mean(step) - step).abs().max() < 0.01
+    assert (box(step, 4) - step).abs().max() > 0.4
+    a, b = torch.rand(2, 1, 1, 40, 50, generator=torch.Generator().manual_seed(0))
+    assert torch.allclose(mean(a + 2 * b), mean(a) + 2 * mean(b), atol=1e-4)
+
+
+def test_the_guided_step_finds_a_disparity_between_the_candidates_as_the_box_does():
+    left, right = pair(5.3)
+    inner = (slice(8, -8), slice(16, -8))
+    for start in (5.0, 5.6, 4.7):
+        moved = subpixel_step(np.full((48, 96), start, np.float32), left, right, radius=1.0, w=W, guided=True)
+        error = np.abs(moved[inner] - 5.3)
+        assert error.mean() < 0.04 and error.max() < 0.1, start
