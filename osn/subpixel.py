@@ -83,14 +83,14 @@ class GuidedMean:
     def __init__(self, guide: torch.Tensor, r: int, eps: float = EPS):
         self.guide, self.r = guide, r
         self.mean_i = box(guide, r)                                              # (1, 3, H, W)
-        ii = torch.stack([guide[:, a] * guide[:, b] for a in range(3) for b in range(3)], 1)
-        cov = box(ii, r) - torch.stack([self.mean_i[:, a] * self.mean_i[:, b] for a in range(3) for b in range(3)], 1)
+        outer = lambda x: (x[:, :, None] * x[:, None]).flatten(1, 2)             # noqa: E731  (1, 9, H, W)
+        cov = box(outer(guide), r) - outer(self.mean_i)
         cov = cov[0].permute(1, 2, 0).reshape(*guide.shape[2:], 3, 3) + eps * torch.eye(3, device=guide.device)
         self.inv = torch.linalg.inv(cov)                                         # (H, W, 3, 3)
 
     def __call__(self, p: torch.Tensor) -> torch.Tensor:
-        mean_p = box(p, self.r)
-        cov_ip = box(self.guide * p, self.r) - self.mean_i * mean_p              # (1, 3, H, W)
-        a = torch.einsum("hwij,jhw->ihw", self.inv, cov_ip[0])[None]             # (1, 3, H, W)
+        mean_p, mean_ip = box(torch.cat([p, self.guide * p], 1), self.r).split([1, 3], 1)   # one pool for both
+        a = torch.einsum("hwij,jhw->ihw", self.inv, (mean_ip - self.mean_i * mean_p)[0])[None]   # (1, 3, H, W)
         b = mean_p - (a * self.mean_i).sum(1, keepdim=True)
-        return (box(a, self.r) * self.guide).sum(1, keepdim=True) + box(b, self.r)
+        mean_a, mean_b = box(torch.cat([a, b], 1), self.r).split([3, 1], 1)
+        return (mean_a * self.guide).sum(1, keepdim=True) + mean_b
